@@ -39,11 +39,12 @@ def _fractions(name, value, n):
 
 @dataclasses.dataclass(frozen=True)
 class ModelSection:
-    """Classifier size (see `models.ModelConfig`)."""
+    """Classifier size and input options (see `models.ModelConfig`)."""
 
     hidden: int = 32
     num_layers: int = 1
     head: int = 32
+    deltas: bool = False
 
 
 @dataclasses.dataclass(frozen=True)

@@ -4,6 +4,15 @@
 fixed input normalisation (mean/std fitted on the training set, stored in the model so
 that a checkpoint is self-contained), `num_layers` stacked `nnx.RNN(OptimizedLSTMCell)`,
 the last hidden state, one ReLU layer and a linear read-out.
+
+With `deltas=True` the model also feeds the LSTM the step-to-step changes of its own
+input window (`f[k] - f[k-1]`: for the style window the changes of dx, dy and d_center,
+i.e. lateral/longitudinal acceleration times dt^2), standardised with their own
+training-set statistics; step 0 has no previous step and gets 0 (the mean). The input is
+still the paper's window `f32[B, 4, F]`; nothing outside it is used. Why: dy is metres
+per step with a spread of several m/s across drivers, so after standardisation the
+changes of speed that distinguish an erratic driver are about a tenth of a unit and the
+LSTM barely learns to difference them (docs/inference.md, measured).
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ class ModelConfig:
       hidden: LSTM hidden size (units).
       num_layers: stacked LSTM layers (>= 1).
       head: width of the ReLU layer after the LSTM (0 = none).
+      deltas: also feed the standardised step-to-step changes of the window (2F inputs).
     """
 
     num_features: int
@@ -36,6 +46,7 @@ class ModelConfig:
     hidden: int = 32
     num_layers: int = 1
     head: int = 32
+    deltas: bool = False
 
     def __post_init__(self):
         for name in ("num_features", "num_classes", "hidden", "num_layers"):
@@ -53,8 +64,11 @@ class LSTMClassifier(nnx.Module):
         f = config.num_features
         self.mean = FeatureStat(jnp.zeros((f,), jnp.float32))
         self.std = FeatureStat(jnp.ones((f,), jnp.float32))
+        if config.deltas:
+            self.delta_mean = FeatureStat(jnp.zeros((f,), jnp.float32))
+            self.delta_std = FeatureStat(jnp.ones((f,), jnp.float32))
         layers = []
-        size = f
+        size = 2 * f if config.deltas else f
         for _ in range(config.num_layers):
             cell = nnx.OptimizedLSTMCell(size, config.hidden, rngs=rngs)
             layers.append(nnx.RNN(cell, rngs=False))
@@ -66,6 +80,10 @@ class LSTMClassifier(nnx.Module):
     def __call__(self, windows: jax.Array) -> jax.Array:
         """Logits `f32[B, C]` of windows `f32[B, T, F]`."""
         h = (windows - self.mean[...]) / self.std[...]
+        if self.config.deltas:
+            d = (window_deltas(windows) - self.delta_mean[...]) / self.delta_std[...]
+            d = jnp.concatenate([jnp.zeros_like(d[:, :1]), d], axis=1)
+            h = jnp.concatenate([h, d], axis=-1)
         zeros = jnp.zeros((windows.shape[0], self.config.hidden), jnp.float32)
         for layer in self.layers:
             h = layer(h, initial_carry=(zeros, zeros))
@@ -74,10 +92,35 @@ class LSTMClassifier(nnx.Module):
             h = jax.nn.relu(self.head(h))
         return self.out(h)
 
-    def set_normalisation(self, mean, std) -> None:
-        """Store the training-set feature statistics (`[F]` each; std floored at 1e-3)."""
+    def set_normalisation(self, mean, std, delta_mean=None, delta_std=None) -> None:
+        """Store the training-set feature statistics (`[F]` each; std floored at 1e-3).
+
+        `delta_mean`, `delta_std`: statistics of `window_deltas` (required iff `deltas`).
+        """
         self.mean[...] = jnp.asarray(mean, jnp.float32)
         self.std[...] = jnp.maximum(jnp.asarray(std, jnp.float32), 1e-3)
+        if self.config.deltas:
+            if delta_mean is None or delta_std is None:
+                raise ValueError("a model with deltas=True needs delta_mean and delta_std")
+            self.delta_mean[...] = jnp.asarray(delta_mean, jnp.float32)
+            self.delta_std[...] = jnp.maximum(jnp.asarray(delta_std, jnp.float32), 1e-3)
+
+    def fit_normalisation(self, windows) -> None:
+        """Fit every normalisation statistic on training windows `[N, 4, F]` (numpy)."""
+        import numpy as np
+
+        windows = np.asarray(windows, np.float32)
+        flat = windows.reshape(-1, windows.shape[-1])
+        if not self.config.deltas:
+            self.set_normalisation(flat.mean(0), flat.std(0))
+            return
+        d = np.diff(windows, axis=1).reshape(-1, windows.shape[-1])
+        self.set_normalisation(flat.mean(0), flat.std(0), d.mean(0), d.std(0))
+
+
+def window_deltas(windows: jax.Array) -> jax.Array:
+    """`f32[B, T-1, F]` step-to-step changes `f[k] - f[k-1]` of windows `f32[B, T, F]`."""
+    return windows[:, 1:] - windows[:, :-1]
 
 
 def make_model(config: ModelConfig, seed: int) -> LSTMClassifier:

@@ -42,6 +42,7 @@ def model_config(config: TrainConfig) -> ModelConfig:
         hidden=config.model.hidden,
         num_layers=config.model.num_layers,
         head=config.model.head,
+        deltas=config.model.deltas,
     )
 
 
@@ -159,8 +160,7 @@ def train_and_evaluate(
     steps_per_epoch = x_train.shape[0] // config.batch_size
 
     model = make_model(model_config(config), config.seed)
-    flat = x_train.reshape(-1, x_train.shape[-1])
-    model.set_normalisation(flat.mean(0), flat.std(0))
+    model.fit_normalisation(x_train)
     optimizer = nnx.Optimizer(model, make_optimizer(config, steps_per_epoch), wrt=nnx.Param)
     graphdef, state = nnx.split((model, optimizer))
 

@@ -1,0 +1,74 @@
+"""LSTMClassifier input options: the in-model window deltas, their statistics, export/load."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from flax import nnx
+
+from cidjax.inference.checkpoints import export_classifier, load_classifier
+from cidjax.inference.models import ModelConfig, make_model, window_deltas
+
+
+def _windows(n=64, seed=0):
+    rng = np.random.default_rng(seed)
+    base = rng.uniform(1.0, 3.5, (n, 1, 3)).astype(np.float32)
+    return base + 0.1 * rng.standard_normal((n, 4, 3)).astype(np.float32)
+
+
+def test_window_deltas():
+    w = jnp.arange(2 * 4 * 3, dtype=jnp.float32).reshape(2, 4, 3) ** 2
+    d = window_deltas(w)
+    assert d.shape == (2, 3, 3)
+    np.testing.assert_allclose(d[:, 1], w[:, 2] - w[:, 1])
+
+
+def test_fit_normalisation_fits_delta_statistics():
+    w = _windows()
+    model = make_model(ModelConfig(3, 4, hidden=8, head=8, deltas=True), 0)
+    model.fit_normalisation(w)
+    d = np.diff(w, axis=1).reshape(-1, 3)
+    np.testing.assert_allclose(model.mean[...], w.reshape(-1, 3).mean(0), rtol=1e-5)
+    np.testing.assert_allclose(model.delta_std[...], d.std(0), rtol=1e-4)
+    assert model(jnp.asarray(w)).shape == (64, 4)
+
+
+def test_deltas_change_the_output_of_a_window_with_the_same_values_reordered():
+    """The delta channel sees the order of steps (the LSTM would too; a smoke check)."""
+    model = make_model(ModelConfig(3, 4, hidden=8, head=0, deltas=True), 0)
+    model.fit_normalisation(_windows())
+    w = jnp.asarray(_windows(2, seed=1))
+    assert not np.allclose(model(w), model(w[:, ::-1]))
+
+
+def test_delta_model_needs_delta_statistics():
+    model = make_model(ModelConfig(3, 4, hidden=8, head=8, deltas=True), 0)
+    with pytest.raises(ValueError, match="deltas=True needs delta_mean"):
+        model.set_normalisation(np.zeros(3), np.ones(3))
+
+
+@pytest.mark.parametrize("deltas", [False, True])
+def test_export_load_round_trip(tmp_path, deltas):
+    model = make_model(ModelConfig(3, 4, hidden=8, head=8, deltas=deltas), 0)
+    model.fit_normalisation(_windows())
+    path = tmp_path / "clf.npz"
+    export_classifier(path, model, task="style", prior=np.full(4, 0.25), forgetting=0.8)
+    clf = load_classifier(path)
+    w = jnp.asarray(_windows(5, seed=2))
+    expected = np.asarray(nnx.softmax(model(w), axis=-1))
+    np.testing.assert_allclose(clf.probs(w), expected, rtol=1e-5, atol=1e-6)
+
+
+def test_file_without_deltas_key_loads_as_paper_model(tmp_path):
+    """A classifier file written before the option existed still loads (deltas False)."""
+    import json
+
+    model = make_model(ModelConfig(3, 4, hidden=8, head=8), 0)
+    path = tmp_path / "old.npz"
+    export_classifier(path, model, task="style", prior=np.full(4, 0.25), forgetting=0.8)
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays["meta"]))
+    meta["model"].pop("deltas")
+    arrays["meta"] = np.asarray(json.dumps(meta))
+    np.savez(path, **arrays)
+    assert load_classifier(path).probs(jnp.zeros((1, 4, 3))).shape == (1, 4)
