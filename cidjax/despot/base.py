@@ -171,6 +171,11 @@ class SearchParams:
     num_trials: trials per call of `search` (deterministic budget; DESPOT itself is timed,
         see `search_for_time`).
     max_policy_sim_len: longest default-policy rollout in steps (DESPOT default 90).
+    compaction_levels: an expansion gathers the node's scenarios into the smallest of
+        `compaction_levels` static sizes (K, K/2, K/4, ..., multiples of 8, at least 8)
+        that holds them, so that its cost scales with the node's scenario count rather
+        than K. 1 turns compaction off; each level compiles one more copy of the
+        expansion (compile time grows with the levels, results do not change).
     """
 
     num_scenarios: int = 500
@@ -181,9 +186,10 @@ class SearchParams:
     num_nodes: int = 4096
     num_trials: int = 100
     max_policy_sim_len: int = 90
+    compaction_levels: int = 4
 
     def __post_init__(self) -> None:
-        for field in ("num_scenarios", "max_depth", "num_nodes", "num_trials"):
+        for field in ("num_scenarios", "max_depth", "num_nodes", "num_trials", "compaction_levels"):
             value = getattr(self, field)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"SearchParams.{field} must be an int >= 1, got {value!r}")

@@ -25,6 +25,7 @@ How it maps onto arrays:
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections.abc import Callable
 
@@ -119,6 +120,18 @@ def check_model(model: Model, state: State, key: jax.Array) -> None:
         base.check_array(legal, (model.num_actions,), jnp.bool_, f"{model.name}: legal_actions")
 
 
+def _lane_sizes(total: int, levels: int) -> tuple[int, ...]:
+    """Static lane counts total, total/2, total/4, ... (multiples of 8, at least 8; at most
+    `levels` of them), descending: the widths a compacting loop steps through."""
+    sizes = [total]
+    for j in range(1, levels):
+        size = math.ceil(math.ceil(total / (1 << j)) / 8) * 8
+        if size < 8 or size >= sizes[-1]:
+            break
+        sizes.append(size)
+    return tuple(sizes)
+
+
 def _rollout_values(
     model: Model,
     params: SearchParams,
@@ -135,30 +148,34 @@ def _rollout_values(
     Returns (values f32[M], scenario_steps int32[]). The default policy runs from depth
     `start_depth` until termination, the end of the random stream (depth D) or
     `max_policy_sim_len` steps, then `leaf_value` is added.
+
+    The rollouts still running are compacted as they end: the loop runs at width M until
+    at most M/2 are alive, gathers those into M/2 lanes, and so on (`compaction_levels`
+    widths), so that the cost follows the number of live rollouts.
     """
     if model.lower_bound is not None:
         values = jax.vmap(model.lower_bound)(states)
         return jnp.where(active, values, 0.0).astype(jnp.float32), jnp.int32(0)
     gamma = _discount(model, params)
     stop = jnp.minimum(params.max_depth, start_depth + params.max_policy_sim_len)
-
-    def cond(c):
-        t, _, _, alive, _, _, _ = c
-        return (t < stop) & jnp.any(alive)
+    m = last_obs.shape[0]
+    widths = _lane_sizes(m, params.compaction_levels)
 
     def body(c):
-        t, s, obs, alive, value, disc, steps = c
-        step_keys = keys[scenario, t]
+        t, s, obs, alive, value, disc, steps, scen = c
+        step_keys = keys[scen, t]
         policy_keys = _policy_random(model, step_keys)
         act = jax.vmap(model.default_policy)(s, obs, policy_keys).astype(jnp.int32)
         out = jax.vmap(model.step)(s, act, step_keys)
         value = value + jnp.where(alive, disc * out.reward, 0.0)
         steps = steps + jnp.sum(alive, dtype=jnp.int32)
         alive = alive & ~out.terminal
-        return t + 1, out.state, out.obs.astype(jnp.int32), alive, value, disc * gamma, steps
+        obs = out.obs.astype(jnp.int32)
+        return t + 1, out.state, obs, alive, value, disc * gamma, steps, scen
 
-    m = last_obs.shape[0]
-    init = (
+    total = jnp.zeros((m,), jnp.float32)
+    lanes = jnp.arange(m, dtype=jnp.int32)
+    c = (
         start_depth.astype(jnp.int32),
         states,
         last_obs,
@@ -166,11 +183,46 @@ def _rollout_values(
         jnp.zeros((m,), jnp.float32),
         jnp.float32(1.0),
         jnp.int32(0),
+        scenario,
     )
-    _, s, _, alive, value, disc, steps = jax.lax.while_loop(cond, body, init)
-    if model.leaf_value is not None:
-        value = value + jnp.where(alive, disc * jax.vmap(model.leaf_value)(s), 0.0)
-    return value.astype(jnp.float32), steps
+    for i, width in enumerate(widths):
+        nxt = widths[i + 1] if i + 1 < len(widths) else 0
+
+        def cond(c, nxt=nxt):
+            return (c[0] < stop) & (jnp.sum(c[3], dtype=jnp.int32) > nxt)
+
+        c = jax.lax.while_loop(cond, body, c)
+        t, s, obs, alive, value, disc, steps, scen = c
+        # Rollouts cut at the end of the stream get the leaf value; every lane's value
+        # so far goes to its entry (lanes of an earlier compaction's padding add 0).
+        ended = t >= stop
+        if model.leaf_value is not None:
+            leaf = jax.vmap(model.leaf_value)(s)
+            value = value + jnp.where(alive & ended, disc * leaf, 0.0)
+        total = total.at[lanes].add(value)
+        if i + 1 == len(widths):
+            break
+        # At most `nxt` rollouts are still running: gather them into `nxt` lanes.
+        alive = alive & ~ended
+        pos = jnp.cumsum(alive, dtype=jnp.int32) - 1
+        pick = (
+            jnp.zeros((nxt,), jnp.int32)
+            .at[jnp.where(alive, pos, nxt)]
+            .set(jnp.arange(width, dtype=jnp.int32), mode="drop")
+        )
+        live = jnp.arange(nxt) < jnp.sum(alive, dtype=jnp.int32)
+        lanes = jnp.where(live, lanes[pick], 0)
+        c = (
+            t,
+            take_state(s, pick),
+            obs[pick],
+            live,
+            jnp.zeros((nxt,), jnp.float32),
+            disc,
+            steps,
+            scen[pick],
+        )
+    return total, c[6]
 
 
 def _init_bounds(model: Model, params: SearchParams, lb: jax.Array, ub: jax.Array, depth):
@@ -494,47 +546,129 @@ def node_scenarios(model: Model, params: SearchParams, s: SearchState, node: jax
     return states, w, steps, tree
 
 
+def _bits(n: int) -> int:
+    """Bits needed to hold the values 0 .. n - 1."""
+    return max(int(n - 1).bit_length(), 1)
+
+
 def _group_sort(inv, act, obs, idx, a_num: int):
     """Sort M entries by (invalid, action, observation key), carrying the entry index.
 
     XLA:CPU sorts one int operand about 10x faster than a multi-operand lexicographic sort
-    (measured: 0.26 ms vs 10.9 ms for 6500 entries), so the key is packed into one uint32:
-    ((invalid * A + action) * M + rank of obs) * M + index, with the obs rank taken from a
-    sort of the obs keys. Falls back to the lexicographic sort when that cannot fit.
+    (measured: 0.26 ms vs 10.9 ms for 6500 entries), so the key is packed into one uint32.
+    When the valid entries' observation keys span fewer than 2^b values (b: the bits left
+    beside the group and the index), the key is ((group << b) | (obs - min obs)) << bits(M)
+    | index: ONE sort. Otherwise ((invalid * A + action) * M + rank of obs) * M + index,
+    with the obs rank taken from a sort of the obs keys and a binary search (three times
+    the cost); if even that cannot fit, the lexicographic sort.
     """
     m = idx.shape[0]
-    if (a_num + 1) * m * m >= 2**32:
-        return jax.lax.sort((inv, act, obs, idx), num_keys=3)
-    rank = jnp.searchsorted(jnp.sort(obs), obs, side="left").astype(jnp.uint32)
-    group = (inv * a_num + act).astype(jnp.uint32)
-    key = (group * jnp.uint32(m) + rank) * jnp.uint32(m) + idx.astype(jnp.uint32)
-    idx_s = (jnp.sort(key) % jnp.uint32(m)).astype(jnp.int32)
+    idx_bits = _bits(m)
+    group_bits = _bits(a_num + 1)
+    obs_bits = 32 - idx_bits - group_bits
+    valid = inv == 0
+    group = jnp.where(valid, act, a_num).astype(jnp.uint32)
+    # Order-preserving map of int32 onto uint32.
+    obs_u = obs.astype(jnp.int32).view(jnp.uint32) ^ jnp.uint32(0x80000000)
+    idx_u = idx.astype(jnp.uint32)
+
+    def by_rank(_):
+        if (a_num + 1) * m * m >= 2**32:
+            return jax.lax.sort((inv, act, obs, idx), num_keys=3)[3]
+        rank = jnp.searchsorted(jnp.sort(obs), obs, side="left").astype(jnp.uint32)
+        key = (group * jnp.uint32(m) + rank) * jnp.uint32(m) + idx_u
+        return (jnp.sort(key) % jnp.uint32(m)).astype(jnp.int32)
+
+    if obs_bits < 1:
+        idx_s = by_rank(None)
+    else:
+        lo = jnp.min(jnp.where(valid, obs_u, jnp.uint32(0xFFFFFFFF)))
+        hi = jnp.max(jnp.where(valid, obs_u, jnp.uint32(0)))
+        fits = ~jnp.any(valid) | (hi - lo < jnp.uint32(1 << obs_bits))
+
+        def packed(_):
+            rel = jnp.where(valid, obs_u - lo, jnp.uint32(0))
+            key = (((group << obs_bits) | rel) << idx_bits) | idx_u
+            return (jnp.sort(key) & jnp.uint32((1 << idx_bits) - 1)).astype(jnp.int32)
+
+        idx_s = jax.lax.cond(fits, packed, by_rank, None)
     return inv[idx_s], act[idx_s], obs[idx_s], idx_s
 
 
-def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array, go: jax.Array):
-    """Expand belief node `node` with all its actions at once (no-op unless `go`)."""
-    tree = s.tree
-    n, a_num, k = params.num_nodes, model.num_actions, params.num_scenarios
-    m = a_num * k
-    gamma = _discount(model, params)
+def compaction_sizes(params: SearchParams) -> tuple[int, ...]:
+    """The static scenario counts an expansion compacts into (ascending, the last is K)."""
+    return tuple(sorted(_lane_sizes(params.num_scenarios, params.compaction_levels)))
+
+
+@struct.dataclass
+class _Children:
+    """What the stepping and grouping of one expansion give (padded to M = A * K).
+
+    Groups g < num_groups are the children, in (action, observation key) order. With
+    rollouts (no `lower_bound`), the lower bounds come later from the `pair_*` entries:
+    the (action, scenario) pairs in pair order with their group (`pair_group`, M when
+    the pair starts no child), so that the rollouts run once, outside the size switch.
+    """
+
+    g_action: jax.Array  # int32[M]
+    g_obs: jax.Array  # int32[M]
+    g_weight: jax.Array  # f32[M] sum of the group's weights
+    g_lb: jax.Array  # f32[M] weighted sum of the lower bounds (zeros with rollouts)
+    g_ub: jax.Array  # f32[M] weighted sum of the upper bounds
+    num_groups: jax.Array  # int32[]
+    legal: jax.Array  # bool[A]
+    q_reward: jax.Array  # f32[A]
+    pair_state: State  # pytree [M, ...] (None without rollouts)
+    pair_obs: jax.Array | None  # int32[M]
+    pair_scenario: jax.Array | None  # int32[M]
+    pair_valid: jax.Array | None  # bool[M]
+    pair_weight: jax.Array | None  # f32[M]
+    pair_group: jax.Array | None  # int32[M]
+
+
+def _expand_children(
+    model: Model,
+    params: SearchParams,
+    size: int,
+    keys: jax.Array,
+    states: State,
+    w: jax.Array,
+    depth: jax.Array,
+) -> _Children:
+    """Step the node's member scenarios (gathered into `size` lanes) with every action and
+    group the results into children by (action, observation key)."""
+    a_num, k = model.num_actions, params.num_scenarios
+    m_full = a_num * k
     lam = params.pruning_constant
-    depth = tree.depth[node]
-    child_depth = depth + 1
-    states, w, replay_steps, tree = node_scenarios(model, params, s, node)
+    gamma = _discount(model, params)
     member = w > 0
-    keys_d = s.keys[:, jnp.minimum(depth, params.max_depth - 1)]
+    if size < k:
+        # The members, in scenario order, into `size` lanes (the caller checked the count).
+        pos = jnp.cumsum(member, dtype=jnp.int32) - 1
+        lanes = (
+            jnp.zeros((size,), jnp.int32)
+            .at[jnp.where(member, pos, size)]
+            .set(jnp.arange(k, dtype=jnp.int32), mode="drop")
+        )
+        lane_ok = jnp.arange(size) < jnp.sum(member, dtype=jnp.int32)
+        states = take_state(states, lanes)
+        w = jnp.where(lane_ok, w[lanes], 0.0)
+        member = w > 0
+    else:
+        lanes = jnp.arange(k, dtype=jnp.int32)
+    m = a_num * size
+    keys_d = keys[lanes, jnp.minimum(depth, params.max_depth - 1)]
     actions = jnp.arange(a_num, dtype=jnp.int32)
 
     out, w_a = jax.vmap(_tree_step, in_axes=(None, None, 0, None, None))(
         model, states, actions, keys_d, w
-    )  # out: [A, K]; w_a: [A, K] weights after the step, renormalised per action node
-    reward = out.reward.astype(jnp.float32)  # [A, K]
-    obs = out.obs.astype(jnp.int32)
+    )  # out: [A, size]; w_a: [A, size] weights after the step, renormalised per action node
+    reward = out.reward.astype(jnp.float32)
+    obs = out.obs.astype(jnp.int32).reshape(m)
     terminal = out.terminal.astype(bool)
 
     if model.legal_actions is not None:
-        legal_k = jax.vmap(model.legal_actions)(states)  # [K, A]
+        legal_k = jax.vmap(model.legal_actions)(states)  # [size, A]
         legal = jnp.all(legal_k | ~member[:, None], axis=0)
     else:
         legal = jnp.ones((a_num,), bool)
@@ -544,19 +678,16 @@ def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array,
     q_reward = disc_d * jnp.sum(w_a * reward, axis=1) - lam
     q_reward = jnp.where(legal, q_reward, -jnp.inf)
 
-    valid = member[None, :] & ~terminal & legal[:, None] & (w_a > 0)  # [A, K]
+    valid = (member[None, :] & ~terminal & legal[:, None] & (w_a > 0)).reshape(m)
+    w_flat = w_a.reshape(m)
     flat_state = jax.tree_util.tree_map(lambda x: x.reshape((m,) + x.shape[2:]), out.state)
-    scen = jnp.tile(jnp.arange(k, dtype=jnp.int32), a_num)
-    lb, roll_steps = _rollout_values(
-        model, params, s.keys, flat_state, obs.reshape(m), scen, valid.reshape(m), child_depth
-    )
-    ub = jnp.where(valid.reshape(m), jax.vmap(model.upper_bound)(flat_state), 0.0)
+    ub = jnp.where(valid, jax.vmap(model.upper_bound)(flat_state), 0.0)
 
     # Group (action, obs) pairs: one sort, segment ids.
-    act_flat = jnp.repeat(actions, k)
-    inv = (~valid.reshape(m)).astype(jnp.int32)
+    act_flat = jnp.repeat(actions, size)
+    inv = (~valid).astype(jnp.int32)
     idx = jnp.arange(m, dtype=jnp.int32)
-    inv_s, act_s, obs_s, idx_s = _group_sort(inv, act_flat, obs.reshape(m), idx, a_num)
+    inv_s, act_s, obs_s, idx_s = _group_sort(inv, act_flat, obs, idx, a_num)
     valid_s = inv_s == 0
     prev_differs = jnp.concatenate(
         [jnp.ones((1,), bool), (act_s[1:] != act_s[:-1]) | (obs_s[1:] != obs_s[:-1])]
@@ -565,26 +696,97 @@ def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array,
     seg = jnp.where(valid_s, jnp.cumsum(new_seg) - 1, m)
     num_groups = jnp.sum(new_seg, dtype=jnp.int32)
 
-    w_s = w_a.reshape(m)[idx_s]
+    w_s = w_flat[idx_s]
     g_weight = jax.ops.segment_sum(w_s, seg, m)
-    g_lb = jax.ops.segment_sum(w_s * lb[idx_s], seg, m)
     g_ub = jax.ops.segment_sum(w_s * ub[idx_s], seg, m)
     g_action = jnp.zeros((m,), jnp.int32).at[seg].set(act_s, mode="drop")
     g_obs = jnp.zeros((m,), jnp.int32).at[seg].set(obs_s, mode="drop")
-    g_valid = jnp.arange(m) < num_groups
 
-    base_id = tree.num_nodes
-    e = tree.num_expansions
-    fits = base_id + num_groups <= n
-    ok = go & fits
-    exhausted = go & ~fits
+    def pad(x, value=0):
+        if m == m_full:
+            return x
+        widths = ((0, m_full - m),) + ((0, 0),) * (x.ndim - 1)
+        return jnp.pad(x, widths, constant_values=value)
 
+    rollouts = model.lower_bound is None
+    if rollouts:
+        g_lb = jnp.zeros((m_full,), jnp.float32)
+        pair_group = jnp.where(seg < m, seg, m_full)
+        pair_group = jnp.zeros((m,), jnp.int32).at[idx_s].set(pair_group)
+    else:
+        lb = jnp.where(valid, jax.vmap(model.lower_bound)(flat_state), 0.0)
+        g_lb = pad(jax.ops.segment_sum(w_s * lb[idx_s], seg, m))
+    return _Children(
+        g_action=pad(g_action),
+        g_obs=pad(g_obs),
+        g_weight=pad(g_weight),
+        g_lb=g_lb,
+        g_ub=pad(g_ub),
+        num_groups=num_groups,
+        legal=legal,
+        q_reward=q_reward,
+        pair_state=jax.tree_util.tree_map(pad, flat_state) if rollouts else None,
+        pair_obs=pad(obs) if rollouts else None,
+        pair_scenario=pad(jnp.tile(lanes, a_num)) if rollouts else None,
+        pair_valid=pad(valid, False) if rollouts else None,
+        pair_weight=pad(w_flat) if rollouts else None,
+        pair_group=pad(pair_group, m_full) if rollouts else None,
+    )
+
+
+def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array, go: jax.Array):
+    """Expand belief node `node` with all its actions at once (no-op unless `go`).
+
+    The node's scenarios are replayed from the root, gathered into the smallest static
+    lane count of `compaction_sizes` that holds them (a `lax.switch` over the sizes), and
+    stepped with every action there; the children are written with one window write.
+    """
+    tree = s.tree
+    n, a_num = params.num_nodes, model.num_actions
+    lam = params.pruning_constant
+    depth = tree.depth[node]
+    child_depth = depth + 1
+    states, w, replay_steps, tree = node_scenarios(model, params, s, node)
+    member_count = jnp.sum(w > 0, dtype=jnp.int32)
+    sizes = compaction_sizes(params)
+    branches = [functools.partial(_expand_children, model, params, size) for size in sizes]
+    operands = (s.keys, states, w, depth)
+    if len(branches) == 1:
+        ch = branches[0](*operands)
+    else:
+        which = jnp.sum(member_count > jnp.asarray(sizes[:-1], jnp.int32), dtype=jnp.int32)
+        ch = jax.lax.switch(which, branches, *operands)
+    m_full = ch.g_action.shape[0]
+    g_lb, roll_steps = ch.g_lb, jnp.int32(0)
+    if ch.pair_state is not None:
+        # Default-policy rollouts of all valid (action, scenario) pairs together; their
+        # lanes are compacted as rollouts end (`_rollout_values`).
+        lb, roll_steps = _rollout_values(
+            model,
+            params,
+            s.keys,
+            ch.pair_state,
+            ch.pair_obs,
+            ch.pair_scenario,
+            ch.pair_valid,
+            child_depth,
+        )
+        g_lb = jax.ops.segment_sum(ch.pair_weight * lb, ch.pair_group, m_full)
+    g_valid = jnp.arange(m_full) < ch.num_groups
     lower, upper, util = _init_bounds(
-        model, params, g_lb, g_ub, jnp.broadcast_to(child_depth, (m,))
+        model, params, g_lb, ch.g_ub, jnp.broadcast_to(child_depth, (m_full,))
     )
     lower = jnp.where(g_valid, lower, 0.0)
     upper = jnp.where(g_valid, upper, 0.0)
     util = jnp.where(g_valid, util, 0.0)
+    seg_a = jnp.where(g_valid, ch.g_action, a_num)
+    counts = jax.ops.segment_sum(g_valid.astype(jnp.int32), seg_a, a_num)
+
+    base_id = tree.num_nodes
+    e = tree.num_expansions
+    fits = base_id + ch.num_groups <= n
+    ok = go & fits
+    exhausted = go & ~fits
     g_write = g_valid & ok
 
     def window(arr, values, empty):
@@ -593,11 +795,8 @@ def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array,
         vals = jnp.where(g_write, values, empty).astype(arr.dtype)
         return jax.lax.dynamic_update_slice(arr, vals, (base_id,))
 
-    counts = jax.ops.segment_sum(
-        g_valid.astype(jnp.int32), jnp.where(g_valid, g_action, a_num), a_num
-    )
+    legal, q_reward = ch.legal, ch.q_reward
     starts = base_id + jnp.cumsum(counts) - counts
-    seg_a = jnp.where(g_valid, g_action, a_num)
     sum_lower = q_reward + jax.ops.segment_sum(lower, seg_a, a_num)
     sum_upper = q_reward + jax.ops.segment_sum(upper, seg_a, a_num)
     q_util_init = sum_upper + lam
@@ -610,10 +809,10 @@ def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array,
     nw = jnp.where(ok, node, n)
     tree = tree.replace(
         parent=window(tree.parent, node, Tree.NO_PARENT),
-        action=window(tree.action, g_action, Tree.UNVISITED),
-        obs=window(tree.obs, g_obs, 0),
+        action=window(tree.action, ch.g_action, Tree.UNVISITED),
+        obs=window(tree.obs, ch.g_obs, 0),
         depth=window(tree.depth, child_depth, 0),
-        weight=window(tree.weight, g_weight, 0.0),
+        weight=window(tree.weight, ch.g_weight, 0.0),
         lower=window(tree.lower, lower, 0.0),
         upper=window(tree.upper, upper, 0.0),
         util_upper=window(tree.util_upper, util, 0.0),
@@ -628,10 +827,9 @@ def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array,
         q_sum_lower=_put(tree.q_sum_lower, nw, sum_lower),
         q_sum_upper=_put(tree.q_sum_upper, nw, sum_upper),
         q_sum_util=_put(tree.q_sum_util, nw, sum_util),
-        num_nodes=jnp.where(ok, base_id + num_groups, base_id),
+        num_nodes=jnp.where(ok, base_id + ch.num_groups, base_id),
         num_expansions=jnp.where(ok, e + 1, e),
     )
-    member_count = jnp.sum(member, dtype=jnp.int32)
     steps = jnp.where(go, a_num * member_count + roll_steps + replay_steps, 0)
     return s.replace(
         tree=tree,
@@ -702,10 +900,16 @@ def _walk(
         a_star = jnp.argmax(tree.q_upper[cur]).astype(jnp.int32)
         start_id = tree.child_start[cur, a_star]
         count = tree.child_count[cur, a_star]
-        window = jnp.minimum(start_id + jnp.arange(width, dtype=jnp.int32), tree.capacity - 1)
-        scores = jnp.where(jnp.arange(width) < count, weu(tree, window, xi), -jnp.inf)
+        # The children are contiguous: read them with slices (cheaper than gathers). The
+        # A*K slack slots past N keep the slice in range (dynamic_slice would clamp).
+        lo = jnp.minimum(start_id, tree.capacity - width)
+        sl = lambda x: jax.lax.dynamic_slice(x, (lo,), (width,))  # noqa: E731
+        ids = lo + jnp.arange(width, dtype=jnp.int32)
+        scores = (sl(tree.upper) - sl(tree.lower)) - xi * sl(tree.weight) * root_gap
+        in_range = (ids >= start_id) & (ids < start_id + count)
+        scores = jnp.where(in_range, scores, -jnp.inf)
         # DESPOT keeps the last child with the maximal WEU (>=), children in obs order.
-        child = window[width - 1 - jnp.argmax(scores[::-1])]
+        child = ids[width - 1 - jnp.argmax(scores[::-1])]
         has_child = count > 0
         moved = selecting & has_child
         nxt = jnp.where(moved, child, cur)

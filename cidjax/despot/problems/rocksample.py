@@ -37,6 +37,7 @@ NORTH, EAST, SOUTH, WEST, SAMPLE = 0, 1, 2, 3, 4
 BAD, GOOD, NONE = 0, 1, 2
 DISCOUNT = 0.95
 HALF_EFFICIENCY_DISTANCE = 20.0
+UB_TABLE_MAX = 1 << 20  # largest state count whose upper bounds are tabulated
 
 LAYOUTS = {
     (7, 8): ((2, 0), (0, 1), (3, 1), (6, 3), (2, 4), (3, 4), (5, 5), (1, 6)),
@@ -97,6 +98,12 @@ class _RockSample:
         self.start = (0, n // 2)
         # gamma^d for integer d (a lookup is much cheaper than pow on the CPU).
         self.gpow = jnp.asarray(DISCOUNT ** np.arange(4 * n), jnp.float32)
+        # The upper bound of every state (index = the packed state) when that table is
+        # small: one lookup instead of k (XLA:CPU gathers dominate the bound's cost).
+        self.ub_table = None
+        if n * n << k <= UB_TABLE_MAX:
+            states = jnp.arange(n * n << k, dtype=jnp.int32)
+            self.ub_table = jax.jit(jax.vmap(self.upper_bound_direct))(states)
 
     def unpack(self, s):
         rocks = s & ((1 << self.k) - 1)
@@ -159,6 +166,12 @@ class _RockSample:
         return 10.0 * self.gpow[self.n - 1 - x]
 
     def upper_bound(self, s):
+        if self.ub_table is not None:
+            return self.ub_table[s]
+        return self.upper_bound_direct(s)
+
+    def upper_bound_direct(self, s):
+        """The exact MDP value of the state: exit east now, or the best next good rock."""
         x, y, rocks = self.unpack(s)
         exit_value = 10.0 * self.gpow[self.n - 1 - x]
         dist = jnp.abs(self.rock_xy_i[:, 0] - x) + jnp.abs(self.rock_xy_i[:, 1] - y)  # [k]

@@ -109,6 +109,35 @@ class _Tag:
         self.opp_cdf = jnp.asarray(np.cumsum(opp_prob, axis=-1))
         inside = np.array([[move[i, d] != i for d in range(4)] for i in range(nc)], bool)
         self.inside = jnp.asarray(inside)
+        # Fast tables (XLA:CPU gathers dominate a step's cost; these are exact rewrites):
+        # every cumulative probability is one of a few float32 values T_1 < ... (multiples
+        # of 0.2), so `sum(cdf < u)` only depends on f = #{j: T_j < u}, and the opponent's
+        # next cell is one lookup of (robot, opponent, f).
+        cdf = np.cumsum(opp_prob, axis=-1, dtype=np.float32)
+        levels = np.unique(cdf)
+        choice = np.minimum((cdf[:, :, None, :] <= levels[None, None, :, None]).sum(-1), 4)
+        lookup = np.take_along_axis(opp_next, choice, axis=-1)  # [nc, nc, L]
+        self.opp_levels = jnp.asarray(levels[:-1])
+        # f = 0: no cdf entry is below u (choice 0); f >= 1: the entries <= T_f.
+        self.opp_fast = jnp.asarray(
+            np.concatenate([opp_next[..., :1], lookup[..., :-1]], axis=-1).reshape(-1)
+        )  # index (robot * nc + opponent) * L + f, f = 0 .. L - 1
+        self.opp_stride = len(levels)
+        # The default policy's allowed moves per (cell, last action + 1): count in bits
+        # 0-3, the allowed moves in order in bits 4-6, 7-9, 10-12, 13-15.
+        packed = np.zeros((nc, 6), np.int32)
+        opposite = [SOUTH, WEST, NORTH, EAST, -1]
+        for cell in range(nc):
+            for last in range(-1, 5):
+                opp_dir = opposite[min(max(last, 0), 4)]
+                ok = [d for d in range(4) if inside[cell, d] and d != opp_dir]
+                if not ok:
+                    ok = [d for d in range(4) if inside[cell, d]]
+                word = len(ok)
+                for j, d in enumerate(ok):
+                    word |= d << (4 + 3 * j)
+                packed[cell, last + 1] = word
+        self.policy_moves = jnp.asarray(packed.reshape(-1))
 
     def step(self, s, action, random):
         u = random[0]
@@ -117,9 +146,8 @@ class _Tag:
         is_tag = action == TAG
         reward = jnp.where(is_tag, jnp.where(same, TAG_REWARD, -TAG_REWARD), -1.0)
         terminal = is_tag & same
-        cdf = self.opp_cdf[rob, opp]
-        choice = jnp.minimum(jnp.sum(cdf < u), 4)
-        nopp = self.opp_next[rob, opp, choice]
+        level = jnp.sum(self.opp_levels < u).astype(jnp.int32)
+        nopp = self.opp_fast[(rob * self.num_cells + opp) * self.opp_stride + level]
         nrob = self.move[rob, jnp.clip(action, 0, 4)]
         obs = jnp.where(nrob == nopp, self.num_cells, nrob).astype(jnp.int32)
         nxt = jnp.stack([nrob, nopp, action.astype(jnp.int32)]).astype(jnp.int32)
@@ -132,12 +160,13 @@ class _Tag:
 
     def default_policy(self, s, last_obs, random):
         rob, last = s[0], s[2]
-        opposite = jnp.array([SOUTH, WEST, NORTH, EAST, -1], jnp.int32)[jnp.clip(last, 0, 4)]
-        ok = self.inside[rob] & (jnp.arange(4) != opposite)
-        ok = jnp.where(jnp.any(ok), ok, self.inside[rob])
+        # The allowed moves: not into a wall and not back where it came from (unless
+        # that leaves none), read from one packed word (see __init__).
+        word = self.policy_moves[rob * 6 + jnp.clip(last, -1, 4) + 1]
+        count = word & 15
         # A uniform pick among the allowed moves with the policy's own uniform random[1].
-        rank = jnp.floor(random[1] * jnp.sum(ok)).astype(jnp.int32)
-        move = jnp.argmax(jnp.cumsum(ok) > rank).astype(jnp.int32)
+        rank = jnp.floor(random[1] * count.astype(jnp.float32)).astype(jnp.int32)
+        move = (word >> (4 + 3 * rank)) & 7
         return jnp.where(last_obs == self.num_cells, TAG, move).astype(jnp.int32)
 
     def initial_belief(self, rob: jax.Array, num_particles: int) -> ParticleBelief:
