@@ -1,15 +1,19 @@
 # Driving-style LSTM (4 classes: normal, longitudinally, laterally, both erratic).
+# Input: the paper's window [dx, dy, d_center] x 4 steps; `deltas` also feeds the LSTM the
+# standardised step-to-step changes of that window (computed inside the model), which
+# took test accuracy from 0.870 to 0.904 at the old schedule (docs/inference.md).
 task: style
 seed: 0
-epochs: 25
-batch_size: 512
+epochs: 40
+batch_size: 1024
 model:
   hidden: 64
   num_layers: 1
   head: 64
+  deltas: true
 optimizer:
   name: adam
-  learning_rate: 0.003
+  learning_rate: 0.006
   schedule: cosine
   grad_clip: 1.0
 dataset:

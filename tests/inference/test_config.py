@@ -10,6 +10,24 @@ def test_shipped_configs_load():
     assert load_config("configs/inference/intent.yaml").task == "intent"
 
 
+@pytest.mark.parametrize("task", ["style", "intent"])
+def test_shipped_weights_match_shipped_config(task):
+    """The shipped npz was trained from the shipped config (same model section, seed)."""
+    import json
+
+    import numpy as np
+
+    from cidjax.inference.checkpoints import WEIGHTS_DIR
+
+    config = load_config(f"configs/inference/{task}.yaml")
+    with np.load(WEIGHTS_DIR / f"{task}.npz") as data:
+        meta = json.loads(str(data["meta"]))
+    model = {"deltas": False, **meta["model"]}
+    for key in ("hidden", "num_layers", "head", "deltas"):
+        assert model[key] == getattr(config.model, key), key
+    assert meta["forgetting"] == config.filter_forgetting
+
+
 @pytest.mark.parametrize(
     "data, match",
     [
@@ -24,6 +42,7 @@ def test_shipped_configs_load():
         ({"epochs": 3}, "missing required config key task"),
         ({"task": "style", "optimizer": {"schedule": "step"}}, "optimizer.schedule"),
         ({"task": "style", "model": 3}, "model must be a mapping"),
+        ({"task": "style", "model": {"deltas": 1}}, "model.deltas must be true/false"),
     ],
 )
 def test_bad_config(data, match):
