@@ -37,6 +37,7 @@ class CIDConfig:
     max_exo_vehicles: int = 6  # the planner models the ego + this many nearest vehicles
     rollout_steps: int = 6  # default-policy rollout length; the rest of the horizon is
     # valued by `leaf_value` (the leaf's lane + speed reward held for the steps left)
+    leaf_tail_steps: int = 0  # steps past `depth` that leaf values and upper bounds cover
 
     # --- observation discretisation (DESPOT branching key) ---
     obs_position_resolution: float = 2.0  # m
@@ -67,6 +68,11 @@ class CIDConfig:
     speed_weight: float = 20.0
     collision_weight: float = 1000.0
     collision_distance: float = 4.0  # m, d in -1000 max((4 - d)^2, 1)
+    # Route-aware lane term (a cidjax choice, see docs/cid.md): the lane term has its full
+    # weight within `route_lane_distance` m of the goal and `route_lane_factor` times it
+    # farther away. route_lane_factor = 1 is the paper's reward read literally.
+    route_lane_distance: float = 150.0  # m before goal_x
+    route_lane_factor: float = 1.0  # in [0, 1]
 
     # --- importance proposal q (paper IV-C) ---
     proposal_range: float = 25.0  # m, erratic vehicles closer than this to the ego are biased
@@ -88,6 +94,14 @@ class CIDConfig:
             "max_exo_vehicles",
         ):
             positive_int(name)
+        if (
+            isinstance(self.leaf_tail_steps, bool)
+            or not isinstance(self.leaf_tail_steps, int)
+            or self.leaf_tail_steps < 0
+        ):
+            raise ValueError(
+                f"CIDConfig.leaf_tail_steps must be an integer >= 0, got {self.leaf_tail_steps!r}"
+            )
         if not 0.0 < self.discount <= 1.0:
             raise ValueError(f"CIDConfig.discount must be in (0, 1], got {self.discount!r}")
         if not 0.0 < self.gap_xi <= 1.0:
@@ -121,6 +135,14 @@ class CIDConfig:
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0:
                 raise ValueError(f"CIDConfig.{name} must be a finite number > 0, got {value!r}")
+        if not 0.0 <= self.route_lane_factor <= 1.0:
+            raise ValueError(
+                f"CIDConfig.route_lane_factor must be in [0, 1], got {self.route_lane_factor!r}"
+            )
+        if not self.route_lane_distance >= 0:
+            raise ValueError(
+                f"CIDConfig.route_lane_distance must be >= 0 m, got {self.route_lane_distance!r}"
+            )
         if not 0.0 <= self.lateral_threat_probability <= 1.0:
             raise ValueError(
                 "CIDConfig.lateral_threat_probability must be in [0, 1], "

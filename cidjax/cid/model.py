@@ -248,20 +248,31 @@ def _log_ratio(eps: jax.Array, mu: jax.Array, sigma: jax.Array) -> jax.Array:
     return ((eps - mu) ** 2 - eps**2) / (2.0 * sigma**2)
 
 
+def lane_term_factor(config: CIDConfig, road: road_lib.Road, ego_x: jax.Array) -> jax.Array:
+    """Weight (f32, ego_x's shape) of the lane term at ego position `ego_x` m: 1 within
+    `route_lane_distance` of the goal, `route_lane_factor` farther away.
+
+    Non-decreasing in x, so the factor at the current position bounds every later one.
+    """
+    near_goal = road.goal_x - ego_x <= config.route_lane_distance
+    return jnp.where(near_goal, 1.0, config.route_lane_factor).astype(jnp.float32)
+
+
 def reward(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple[jax.Array, jax.Array]:
     """Paper IV-B-5 reward of the ego in `state` and whether it is in collision.
 
     R = -100 d/d_max (d: lanes from the ego's lane to the destination lane, d_max = the
     widest lane distance, num_lanes - 1) + 20 (v - v_max)/v_max (ego speed, v_max = speed
     limit) - 1000 max((4 - d)^2, 1) summed over exo-vehicles in collision (bounding boxes
-    overlap; d = centre distance, m). Weights and the 4 m are `CIDConfig` fields.
+    overlap; d = centre distance, m). Weights and the 4 m are `CIDConfig` fields; the lane
+    term is scaled by `lane_term_factor` (1 everywhere with route_lane_factor = 1).
 
     Returns: (f32[] reward, bool[] collided).
     """
     road = params.road
     d = road_lib.lanes_to_destination(road, state.y[0]).astype(jnp.float32)
     d_max = jnp.maximum(road.num_lanes - 1, 1).astype(jnp.float32)
-    lane_term = -config.lane_weight * d / d_max
+    lane_term = -config.lane_weight * d / d_max * lane_term_factor(config, road, state.x[0])
     v_max = road.speed_limit
     speed_term = config.speed_weight * (state.speed[0] - v_max) / v_max
     hit, distance = collisions(params, state)
@@ -393,44 +404,80 @@ def default_action(config: CIDConfig, params: CIDParams, state: CIDState) -> jax
 
 
 def upper_bound(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Array:
-    """Best-case discounted return of the `depth - state.depth` steps left (f32[]).
+    """Best-case discounted return of the `depth + leaf_tail_steps - state.depth` steps
+    left (f32[]), the span that leaf values cover.
 
     An upper bound: every reward term is <= 0 and here no collision, speed term 0 (the
     ego at v_max), lane distance to the destination dropping by one lane at the first
-    step and then one per `lane_change_time`.
+    step and then one per `lane_change_time`, weighted by the lane-term factor at the
+    current position (the smallest one ahead).
     """
-    steps_left = config.depth - state.depth
+    steps_left = config.depth + config.leaf_tail_steps - state.depth
     road = params.road
     d0 = road_lib.lanes_to_destination(road, state.y[0]).astype(jnp.float32)
     d_max = jnp.maximum(road.num_lanes - 1, 1).astype(jnp.float32)
-    k = jnp.arange(config.depth + 1, dtype=jnp.float32)
+    k = jnp.arange(config.depth + config.leaf_tail_steps + 1, dtype=jnp.float32)
     per_lane = config.lane_change_time / STEP_SECONDS
     d = jnp.maximum(d0 - 1.0 - jnp.floor(k / per_lane), 0.0)
-    gains = -config.lane_weight * d / d_max * config.discount**k
+    weight = config.lane_weight * lane_term_factor(config, road, state.x[0])
+    gains = -weight * d / d_max * config.discount**k
     total = jnp.sum(jnp.where(k < steps_left, gains, 0.0))
     return jnp.where(state.terminal, 0.0, total)
 
 
-def leaf_value(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Array:
-    """Value (f32[]) of the horizon left after a cut rollout: the lane + speed reward of
-    the ego at its *target* lane (a lane change under way counts as done) and its current
-    speed, held for the `depth - state.depth` remaining steps, discounted (0 if terminal).
+def lane_speed(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Array:
+    """f32[] m/s, the speed the ego can hold in its *target* lane for the rest of the
+    value horizon: the speed limit, or the speed of the leader there when the ego would
+    catch up with it before the horizon ends.
 
-    A cheap stand-in for rolling the default policy out to the full depth (no collision
-    term: the rollout already covered the near future, where collisions are decided).
+    Leader candidates: vehicles in the target lane and, as in the predictor, believed
+    laterally erratic ones (P >= lateral_threat_probability) in a lane next to it. Cars
+    in the ego's current lane only are ignored: a lane change under way counts as done.
+    """
+    road = params.road
+    lane = road_lib.lane_index(road, state.y)
+    target = state.target_lane[0]
+    threat = params.lat_erratic >= config.lateral_threat_probability
+    candidate = (lane == target) | (threat & (jnp.abs(lane - target) == 1))
+    candidate = (candidate & params.valid).at[0].set(False)
+    leader = trajectory.find_leader(
+        state.x[0], params.length[0], state.x, params.length, state.speed, candidate
+    )
+    v_max = road.speed_limit
+    horizon_s = (config.depth + config.leaf_tail_steps - state.depth) * STEP_SECONDS
+    closing = jnp.maximum(v_max - leader.speed, 0.0)
+    caught = (leader.index >= 0) & (leader.gap < closing * horizon_s)
+    return jnp.where(caught, jnp.minimum(leader.speed, v_max), v_max)
+
+
+def leaf_value(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Array:
+    """Value (f32[]) of the horizon left after a cut rollout, plus `leaf_tail_steps`
+    steps past the search depth (0 if terminal).
+
+    The ego is taken to finish its lane change to its *target* lane and to drive there
+    at `lane_speed`, reached from its current speed at `ego_a_max`; each step scores the
+    lane term (with `lane_term_factor` along that path) and the speed term, discounted.
+    No collision term: the rollout already covered the near future, where collisions are
+    decided. A cheap stand-in for rolling the default policy out to the end of the route,
+    so that a pass that pays off after the search horizon is still seen.
     """
     road = params.road
     d = jnp.abs(state.target_lane[0] - road.dest_lane).astype(jnp.float32)
     d_max = jnp.maximum(road.num_lanes - 1, 1).astype(jnp.float32)
     v_max = road.speed_limit
+    v0 = jnp.minimum(state.speed[0], v_max)
+    v_lane = lane_speed(config, params, state)
+    k = jnp.arange(config.depth + config.leaf_tail_steps, dtype=jnp.float32)
+    ramp = config.ego_a_max * STEP_SECONDS * (k + 1.0)
+    speed = jnp.where(v_lane >= v0, jnp.minimum(v0 + ramp, v_lane), jnp.maximum(v0 - ramp, v_lane))
+    x_ahead = state.x[0] + jnp.cumsum(speed) * STEP_SECONDS
     per_step = (
-        -config.lane_weight * d / d_max
-        + config.speed_weight * (jnp.minimum(state.speed[0], v_max) - v_max) / v_max
+        -config.lane_weight * d / d_max * lane_term_factor(config, road, x_ahead)
+        + config.speed_weight * (speed - v_max) / v_max
     )
-    left = jnp.maximum(config.depth - state.depth, 0).astype(jnp.float32)
-    gamma = config.discount
-    total = left if gamma == 1.0 else (1.0 - gamma**left) / (1.0 - gamma)
-    return jnp.where(state.terminal, 0.0, per_step * total)
+    left = jnp.maximum(config.depth + config.leaf_tail_steps - state.depth, 0)
+    total = jnp.sum(jnp.where(k < left, per_step * config.discount**k, 0.0))
+    return jnp.where(state.terminal, 0.0, total)
 
 
 def rollout_value(

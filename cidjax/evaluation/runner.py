@@ -11,6 +11,7 @@ finished episodes are read back, never rerun.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -107,15 +108,28 @@ def episode_key(seed: int, episode: int) -> jax.Array:
     return jax.random.fold_in(jax.random.PRNGKey(int(seed)), int(episode))
 
 
-def fingerprint(settings: EvalSettings, world_config: WorldConfig) -> dict[str, Any]:
-    """The configuration a result folder is tied to (see `EpisodeStore`)."""
-    overrides = {p: {k: repr(v) for k, v in kv} for p, kv in settings.planner_overrides}
+def fingerprint(
+    settings: EvalSettings, world_config: WorldConfig, classifiers: Any
+) -> dict[str, Any]:
+    """The configuration a result folder is tied to (see `EpisodeStore`): the suite,
+    seed, world, every planner's full settings (its frozen dataclass, config included)
+    and a digest of the classifier weights, so that a resume with other settings or
+    weights is refused instead of mixing results."""
+    overrides = dict(settings.planner_overrides)
+    planner_settings = {
+        p: repr(make_planner(p, **dict(overrides.get(p, ())))) for p in sorted(settings.planners)
+    }
+    digest = hashlib.sha256()
+    for leaf in jax.tree.leaves(classifiers):
+        digest.update(np.asarray(leaf).tobytes())
     return {
         "suite": settings.suite,
         "seed": settings.seed,
         "episodes": settings.episodes,
         "planners": sorted(settings.planners),
-        "planner_overrides": overrides,
+        "planner_overrides": {p: {k: repr(v) for k, v in kv} for p, kv in overrides.items()},
+        "planner_settings": planner_settings,
+        "classifiers_sha256": digest.hexdigest(),
         "world_config": repr(world_config),
         "cidjax_version": __version__,
     }
@@ -259,7 +273,7 @@ def evaluate(
     classifiers = classifiers if classifiers is not None else load_default_classifiers()
     planners = list(settings.planners) or planner_names()
     settings = dataclasses.replace(settings, planners=tuple(planners))
-    store = EpisodeStore(settings.out_dir, fingerprint(settings, world_config))
+    store = EpisodeStore(settings.out_dir, fingerprint(settings, world_config, classifiers))
     gif_wanted = _gif_chooser(settings) if settings.gifs else None
     traces: list[EpisodeTrace] = []
     timings = {}

@@ -29,6 +29,8 @@ EPISODES_FILE = "episodes.jsonl"
 RESUMABLE_KEYS = ("episodes", "planners")
 """Fingerprint keys that may differ between runs into one folder (more episodes, more
 planners extend a run; everything else must match)."""
+PLANNER_SETTINGS_KEY = "planner_settings"
+"""Fingerprint key of `{planner: settings}`; planners may be added, shared ones must agree."""
 
 
 class EpisodeStore:
@@ -54,6 +56,19 @@ class EpisodeStore:
             previous = json.loads(run_path.read_text())
             fixed_now = {k: v for k, v in fingerprint.items() if k not in RESUMABLE_KEYS}
             fixed_before = {k: v for k, v in previous.items() if k not in RESUMABLE_KEYS}
+            # Per-planner settings: the planners both runs share must agree.
+            now_settings = fixed_now.pop(PLANNER_SETTINGS_KEY, {})
+            before_settings = fixed_before.pop(PLANNER_SETTINGS_KEY, {})
+            changed = sorted(
+                p
+                for p in set(now_settings) & set(before_settings)
+                if now_settings[p] != before_settings[p]
+            )
+            if changed:
+                raise ValueError(
+                    f"output folder {self.out_dir} holds results of other settings of "
+                    f"planner(s) {', '.join(changed)}; use another --out or delete it"
+                )
             if fixed_now != fixed_before:
                 differing = sorted(
                     k
@@ -69,6 +84,7 @@ class EpisodeStore:
             merged["planners"] = sorted(
                 set(previous.get("planners", [])) | set(fingerprint["planners"])
             )
+            merged[PLANNER_SETTINGS_KEY] = {**before_settings, **now_settings}
             fingerprint = merged
         elif self.episodes_path.exists():
             raise ValueError(

@@ -16,6 +16,7 @@ max_nodes: 512
 use_importance: true
 max_exo_vehicles: 6     # the model holds the ego + the 6 nearest vehicles
 rollout_steps: 3        # default-policy rollout; leaf_value covers the rest of the horizon
+leaf_tail_steps: 40     # ... and 10 s past it (a route tail: passes pay off after 5 s)
 
 # observation key for DESPOT branching
 obs_position_resolution: 2.0   # m
@@ -46,6 +47,10 @@ lane_weight: 100.0
 speed_weight: 20.0
 collision_weight: 1000.0
 collision_distance: 4.0
+# route-aware lane term (docs/cid.md, "Route-aware lane term"): full weight within 150 m of
+# the goal, 5 % farther away; route_lane_factor: 1.0 is the paper's reward read literally
+route_lane_distance: 150.0   # m before the goal (the world's mandatory_distance)
+route_lane_factor: 0.05
 
 # importance proposal q (paper IV-C)
 proposal_range: 25.0    # m

@@ -114,6 +114,26 @@ def test_reward_terms_match_the_paper():
     np.testing.assert_allclose(r, 0.0, atol=1e-6)
 
 
+def test_route_aware_lane_term():
+    """route_lane_factor scales the lane term until route_lane_distance before the goal."""
+    cfg = dataclasses.replace(CFG, route_lane_factor=0.05, route_lane_distance=150.0)
+    # Goal at 450 m: the ego in lane 1 (destination 0) at 6 m/s, v_max 12.
+    for ego_x, factor in [(50.0, 0.05), (299.0, 0.05), (301.0, 1.0), (440.0, 1.0)]:
+        inputs = scene([(ego_x, 4.5, 6.0), (ego_x - 40.0, 1.5, 6.0)], speed_limit=12.0)
+        params, root = _root(inputs)
+        r, _ = model.reward(cfg, params, root)
+        np.testing.assert_allclose(r, -100.0 * factor - 10.0, rtol=1e-6)
+        np.testing.assert_allclose(r, model.reward(CFG, params, root)[0] + 100.0 * (1 - factor))
+    # The upper bound stays above every rollout when the factor switches on the way.
+    inputs = scene([(290.0, 4.5, 12.0), (250.0, 1.5, 6.0)], speed_limit=12.0)
+    params, root = _root(inputs)
+    keys = jax.random.split(jax.random.key(5), 16)
+    values, _ = jax.vmap(lambda k: model.rollout_value(cfg, params, k, root, cfg.depth))(keys)
+    assert float(jnp.max(values)) <= float(model.upper_bound(cfg, params, root)) + 1e-4
+    with pytest.raises(ValueError, match="route_lane_factor"):
+        CIDConfig(route_lane_factor=1.5)
+
+
 def test_upper_bound_is_above_rollouts_and_steps_are_deterministic():
     inputs = scene([(50.0, 4.5, 10.0), (70.0, 1.5, 8.0)], styles=[N, BOTH])
     params, root = _root(inputs)

@@ -33,10 +33,12 @@ def _optimistic(inputs):
 def _situations():
     """name -> PlannerInputs, all with V = 3 so that they batch."""
     s = {}
-    # Slow longitudinally erratic car ahead, the free left lane leads to the destination.
-    s["lon_erratic_ahead"] = scene(
-        [(50.0, 1.5, 10.0), (62.0, 1.5, 4.0)], styles=[N, LON], dest_lane=1, num_vehicles=V
-    )
+    # Slow longitudinally erratic car ahead in the destination lane, the left lane free
+    # (paper scenario 2): far from the goal CID passes, 100 m before it CID stays.
+    slow_ahead = [(50.0, 1.5, 10.0), (70.0, 1.5, 5.0)]
+    s["lon_erratic_ahead"] = scene(slow_ahead, styles=[N, LON], num_vehicles=V)
+    near_goal = [(x + 300.0, y, v) for x, y, v in slow_ahead]
+    s["lon_erratic_ahead_near_goal"] = scene(near_goal, styles=[N, LON], num_vehicles=V)
     # A laterally erratic car alongside-ahead in the left lane, another car behind it.
     alongside = [(50.0, 1.5, 10.0), (52.0, 4.5, 10.0), (42.0, 4.5, 10.0)]
     s["lat_erratic_alongside"] = scene(alongside, styles=[N, LAT, N], lateral_swing=0.5)
@@ -91,6 +93,9 @@ def _get(decisions, name):
 def test_changes_lane_behind_a_slow_longitudinally_erratic_car(decisions):
     inputs, command, _ = _get(decisions, "lon_erratic_ahead")
     assert np.all(np.asarray(command.action) == Action.LEFT_LANE_CHANGE)
+    # Within route_lane_distance of the goal the destination lane has its full weight.
+    _, command, _ = _get(decisions, "lon_erratic_ahead_near_goal")
+    assert np.all(np.asarray(command.action) == Action.LANE_KEEP)
 
 
 def test_keeps_lane_and_slows_next_to_a_laterally_erratic_car(decisions):

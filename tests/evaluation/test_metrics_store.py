@@ -85,6 +85,18 @@ def test_store_refuses_other_configuration(tmp_path):
         )
 
 
+def test_store_refuses_other_planner_settings(tmp_path):
+    base = {"suite": "adversarial", "seed": 0, "episodes": 4, "planners": ["a"]}
+    EpisodeStore(tmp_path, {**base, "planner_settings": {"a": "A(k=1)"}})
+    # A new planner joins; the settings of both are kept.
+    EpisodeStore(tmp_path, {**base, "planners": ["b"], "planner_settings": {"b": "B()"}})
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["planner_settings"] == {"a": "A(k=1)", "b": "B()"}
+    # Planner a with other settings (e.g. an edited config) would mix results.
+    with pytest.raises(ValueError, match="other settings of planner\\(s\\) a"):
+        EpisodeStore(tmp_path, {**base, "planner_settings": {"a": "A(k=2)"}})
+
+
 def test_report_files(tmp_path):
     planners = {
         "cid": summarize_planner([_record("cid", i, "success", 60.0 + i) for i in range(100)]),
