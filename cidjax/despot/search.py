@@ -50,6 +50,9 @@ class SearchState:
     cur: int32[] node of the current trial; in_trial, pending (cur needs an expansion), done,
     exhausted: bool[]; num_trials, max_depth, scenario_steps: int32[]; root_obs: int32[].
     root_action: int32[] the default policy's action at the root.
+    cache_node: int32[] the node whose scenarios `cache_states` / `cache_weights` hold (the
+    last one expanded; a trial expands a path, so the next expansion is usually its child
+    and replays one step instead of the whole path from the root).
     """
 
     tree: Tree
@@ -66,6 +69,9 @@ class SearchState:
     scenario_steps: jax.Array
     root_obs: jax.Array
     root_action: jax.Array
+    cache_node: jax.Array
+    cache_states: State
+    cache_weights: jax.Array
 
 
 def _discount(model: Model, params: SearchParams) -> float:
@@ -321,6 +327,9 @@ def search_init(
         scenario_steps=steps,
         root_obs=root_obs,
         root_action=root_action,
+        cache_node=jnp.int32(_ROOT),
+        cache_states=states,
+        cache_weights=w,
     )
 
 
@@ -517,6 +526,20 @@ def node_scenarios(model: Model, params: SearchParams, s: SearchState, node: jax
     Scenario k is in the node when, at every edge (a, o) of the path, its step with
     action a gave observation key o and did not terminate.
     """
+    return _replay(model, params, s, node, jnp.int32(0), s.root_states, s.root_weights)
+
+
+def _replay(
+    model: Model,
+    params: SearchParams,
+    s: SearchState,
+    node: jax.Array,
+    start: jax.Array,
+    states: State,
+    w: jax.Array,
+):
+    """`node_scenarios` from the scenarios (`states`, `w`) of the node's ancestor at
+    depth `start` (0: the root's): replays only the path's edges below that ancestor."""
     tree = s.tree
     depth = tree.depth[node]
     d_max = params.max_depth
@@ -530,7 +553,7 @@ def node_scenarios(model: Model, params: SearchParams, s: SearchState, node: jax
 
     zeros = jnp.zeros((d_max,), jnp.int32)
     path_a, path_o, _, tree = jax.lax.while_loop(
-        lambda c: c[2] > _ROOT, walk, (zeros, zeros, node, tree)
+        lambda c: (c[2] > _ROOT) & (c[3].depth[c[2]] > start), walk, (zeros, zeros, node, tree)
     )
 
     def replay(t, c):
@@ -540,9 +563,7 @@ def node_scenarios(model: Model, params: SearchParams, s: SearchState, node: jax
         keep = (out.obs.astype(jnp.int32) == path_o[t]) & ~out.terminal.astype(bool)
         return out.state, jnp.where(keep, w, 0.0), steps
 
-    states, w, steps = jax.lax.fori_loop(
-        0, depth, replay, (s.root_states, s.root_weights, jnp.int32(0))
-    )
+    states, w, steps = jax.lax.fori_loop(start, depth, replay, (states, w, jnp.int32(0)))
     return states, w, steps, tree
 
 
@@ -593,6 +614,69 @@ def _group_sort(inv, act, obs, idx, a_num: int):
 
         idx_s = jax.lax.cond(fits, packed, by_rank, None)
     return inv[idx_s], act[idx_s], obs[idx_s], idx_s
+
+
+OBS_BINS = 64
+"""Observation-key spans up to this many values are grouped by binning, without a sort."""
+
+
+def _group_pairs(valid, act, obs, a_num: int):
+    """Children of an expansion: group the valid (action, obs) pairs, groups ordered by
+    (action, observation key) as DESPOT's obs-children are.
+
+    valid: bool[M]; act, obs: int32[M]. Returns (group int32[M] of each pair, M for
+    invalid pairs; action int32[M] and obs int32[M] of each group; number of groups).
+    When the valid observation keys span at most `OBS_BINS` values, the pairs are binned
+    by (action, obs - min obs) and the present bins numbered in order (a scatter, a
+    cumsum, a gather: several times cheaper than a sort on XLA:CPU); otherwise one
+    packed-key sort (`_group_sort`).
+    """
+    m = act.shape[0]
+    obs_u = obs.astype(jnp.int32).view(jnp.uint32) ^ jnp.uint32(0x80000000)
+    lo = jnp.min(jnp.where(valid, obs_u, jnp.uint32(0xFFFFFFFF)))
+    hi = jnp.max(jnp.where(valid, obs_u, jnp.uint32(0)))
+    lo = jnp.where(jnp.any(valid), lo, jnp.uint32(0))
+    fits = ~jnp.any(valid) | (hi - lo < jnp.uint32(OBS_BINS))
+
+    def binned(_):
+        nb = a_num * OBS_BINS
+        rel = jnp.where(valid, obs_u - lo, jnp.uint32(0)).astype(jnp.int32)
+        b = act * OBS_BINS + rel
+        present = jnp.zeros((nb,), bool).at[jnp.where(valid, b, nb)].set(True, mode="drop")
+        gid = jnp.cumsum(present, dtype=jnp.int32) - 1
+        num = jnp.sum(present, dtype=jnp.int32)
+        group = jnp.where(valid, gid[b], m)
+        bin_of = (
+            jnp.zeros((m,), jnp.int32)
+            .at[jnp.where(present, gid, m)]
+            .set(jnp.arange(nb, dtype=jnp.int32), mode="drop")
+        )
+        g_obs_u = lo + (bin_of % OBS_BINS).astype(jnp.uint32)
+        g_obs = (g_obs_u ^ jnp.uint32(0x80000000)).view(jnp.int32)
+        g_valid = jnp.arange(m) < num
+        return (
+            group,
+            jnp.where(g_valid, bin_of // OBS_BINS, 0),
+            jnp.where(g_valid, g_obs, 0),
+            num,
+        )
+
+    def sorted_(_):
+        inv = (~valid).astype(jnp.int32)
+        idx = jnp.arange(m, dtype=jnp.int32)
+        inv_s, act_s, obs_s, idx_s = _group_sort(inv, act, obs, idx, a_num)
+        valid_s = inv_s == 0
+        prev_differs = jnp.concatenate(
+            [jnp.ones((1,), bool), (act_s[1:] != act_s[:-1]) | (obs_s[1:] != obs_s[:-1])]
+        )
+        new_seg = valid_s & prev_differs
+        seg = jnp.where(valid_s, jnp.cumsum(new_seg, dtype=jnp.int32) - 1, m)
+        group = jnp.zeros((m,), jnp.int32).at[idx_s].set(seg)
+        g_action = jnp.zeros((m,), jnp.int32).at[seg].set(act_s, mode="drop")
+        g_obs = jnp.zeros((m,), jnp.int32).at[seg].set(obs_s, mode="drop")
+        return group, g_action, g_obs, jnp.sum(new_seg, dtype=jnp.int32)
+
+    return jax.lax.cond(fits, binned, sorted_, None)
 
 
 def compaction_sizes(params: SearchParams) -> tuple[int, ...]:
@@ -683,24 +767,11 @@ def _expand_children(
     flat_state = jax.tree_util.tree_map(lambda x: x.reshape((m,) + x.shape[2:]), out.state)
     ub = jnp.where(valid, jax.vmap(model.upper_bound)(flat_state), 0.0)
 
-    # Group (action, obs) pairs: one sort, segment ids.
+    # Group the (action, obs) pairs into the children: group ids in pair order.
     act_flat = jnp.repeat(actions, size)
-    inv = (~valid).astype(jnp.int32)
-    idx = jnp.arange(m, dtype=jnp.int32)
-    inv_s, act_s, obs_s, idx_s = _group_sort(inv, act_flat, obs, idx, a_num)
-    valid_s = inv_s == 0
-    prev_differs = jnp.concatenate(
-        [jnp.ones((1,), bool), (act_s[1:] != act_s[:-1]) | (obs_s[1:] != obs_s[:-1])]
-    )
-    new_seg = valid_s & prev_differs
-    seg = jnp.where(valid_s, jnp.cumsum(new_seg) - 1, m)
-    num_groups = jnp.sum(new_seg, dtype=jnp.int32)
-
-    w_s = w_flat[idx_s]
-    g_weight = jax.ops.segment_sum(w_s, seg, m)
-    g_ub = jax.ops.segment_sum(w_s * ub[idx_s], seg, m)
-    g_action = jnp.zeros((m,), jnp.int32).at[seg].set(act_s, mode="drop")
-    g_obs = jnp.zeros((m,), jnp.int32).at[seg].set(obs_s, mode="drop")
+    pair_group, g_action, g_obs, num_groups = _group_pairs(valid, act_flat, obs, a_num)
+    g_weight = jax.ops.segment_sum(w_flat, pair_group, m)
+    g_ub = jax.ops.segment_sum(w_flat * ub, pair_group, m)
 
     def pad(x, value=0):
         if m == m_full:
@@ -711,11 +782,10 @@ def _expand_children(
     rollouts = model.lower_bound is None
     if rollouts:
         g_lb = jnp.zeros((m_full,), jnp.float32)
-        pair_group = jnp.where(seg < m, seg, m_full)
-        pair_group = jnp.zeros((m,), jnp.int32).at[idx_s].set(pair_group)
+        pair_group = jnp.where(pair_group < m, pair_group, m_full)
     else:
         lb = jnp.where(valid, jax.vmap(model.lower_bound)(flat_state), 0.0)
-        g_lb = pad(jax.ops.segment_sum(w_s * lb[idx_s], seg, m))
+        g_lb = pad(jax.ops.segment_sum(w_flat * lb, pair_group, m))
     return _Children(
         g_action=pad(g_action),
         g_obs=pad(g_obs),
@@ -746,7 +816,15 @@ def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array,
     lam = params.pruning_constant
     depth = tree.depth[node]
     child_depth = depth + 1
-    states, w, replay_steps, tree = node_scenarios(model, params, s, node)
+    # The node's scenarios: from the cache when it holds the node's parent (the usual
+    # case within a trial), else replayed from the root.
+    from_cache = (s.cache_node == tree.parent[node]) | (s.cache_node == node)
+    start = jnp.where(from_cache, tree.depth[s.cache_node], 0)
+    states0 = jax.tree_util.tree_map(
+        lambda c, r: jnp.where(from_cache, c, r), s.cache_states, s.root_states
+    )
+    w0 = jnp.where(from_cache, s.cache_weights, s.root_weights)
+    states, w, replay_steps, tree = _replay(model, params, s, node, start, states0, w0)
     member_count = jnp.sum(w > 0, dtype=jnp.int32)
     sizes = compaction_sizes(params)
     branches = [functools.partial(_expand_children, model, params, size) for size in sizes]
@@ -835,6 +913,9 @@ def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array,
         tree=tree,
         exhausted=s.exhausted | exhausted,
         scenario_steps=s.scenario_steps + steps,
+        cache_node=node.astype(jnp.int32),
+        cache_states=states,
+        cache_weights=w,
     )
 
 
