@@ -101,9 +101,12 @@ def export_classifier(
 ) -> None:
     """Write `model` and its filter settings to a self-contained `.npz` (atomic)."""
     path = Path(path)
+    model_meta = dataclasses.asdict(model.config)
+    if not model_meta["deltas"]:  # the paper-input model's file is as before the option
+        model_meta.pop("deltas")
     meta = {
         "task": task,
-        "model": dataclasses.asdict(model.config),
+        "model": model_meta,
         "forgetting": float(forgetting),
         "fingerprint": fingerprint,
     }

@@ -171,6 +171,8 @@ class TrainConfig:
         d = self.to_dict()
         d.pop("epochs")
         d.pop("keep_checkpoints")
+        if not d["model"]["deltas"]:  # runs from before the option keep their fingerprint
+            d["model"].pop("deltas")
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

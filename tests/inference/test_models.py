@@ -58,17 +58,28 @@ def test_export_load_round_trip(tmp_path, deltas):
     np.testing.assert_allclose(clf.probs(w), expected, rtol=1e-5, atol=1e-6)
 
 
-def test_file_without_deltas_key_loads_as_paper_model(tmp_path):
-    """A classifier file written before the option existed still loads (deltas False)."""
+def test_paper_model_file_has_no_deltas_key_and_loads(tmp_path):
+    """Without deltas, the npz is as before the option existed (old files load the same)."""
     import json
 
     model = make_model(ModelConfig(3, 4, hidden=8, head=8), 0)
     path = tmp_path / "old.npz"
     export_classifier(path, model, task="style", prior=np.full(4, 0.25), forgetting=0.8)
     with np.load(path) as data:
-        arrays = {k: data[k] for k in data.files}
-    meta = json.loads(str(arrays["meta"]))
-    meta["model"].pop("deltas")
-    arrays["meta"] = np.asarray(json.dumps(meta))
-    np.savez(path, **arrays)
+        meta = json.loads(str(data["meta"]))
+        assert "deltas" not in meta["model"]
+        assert not any("delta" in k for k in data.files)
     assert load_classifier(path).probs(jnp.zeros((1, 4, 3))).shape == (1, 4)
+
+
+def test_fingerprint_without_deltas_is_unchanged():
+    """Configs without deltas keep the fingerprint they had (old workdirs still resume)."""
+    import json
+
+    from cidjax.inference.checkpoints import WEIGHTS_DIR
+    from cidjax.inference.config import load_config
+
+    config = load_config("configs/inference/intent.yaml")
+    assert not config.model.deltas
+    with np.load(WEIGHTS_DIR / "intent.npz") as data:  # trained before the option existed
+        assert config.fingerprint() == json.loads(str(data["meta"]))["fingerprint"]
