@@ -617,54 +617,78 @@ def _group_sort(inv, act, obs, idx, a_num: int):
 
 
 OBS_BINS = 64
-"""Observation-key spans up to this many values are grouped by binning, without a sort."""
+"""Observation-key spans up to this many values are grouped with bit masks, without a sort."""
 
 
-def _group_pairs(valid, act, obs, a_num: int):
+def _popcount(x: jax.Array) -> jax.Array:
+    return jax.lax.population_count(x).astype(jnp.int32)
+
+
+def _group_pairs(valid: jax.Array, obs: jax.Array):
     """Children of an expansion: group the valid (action, obs) pairs, groups ordered by
     (action, observation key) as DESPOT's obs-children are.
 
-    valid: bool[M]; act, obs: int32[M]. Returns (group int32[M] of each pair, M for
-    invalid pairs; action int32[M] and obs int32[M] of each group; number of groups).
-    When the valid observation keys span at most `OBS_BINS` values, the pairs are binned
-    by (action, obs - min obs) and the present bins numbered in order (a scatter, a
-    cumsum, a gather: several times cheaper than a sort on XLA:CPU); otherwise one
-    packed-key sort (`_group_sort`).
+    valid: bool[A, S]; obs: int32[A, S] (row a: the pairs of action a). Returns (group
+    int32[A*S] of each pair in row-major order, A*S for invalid pairs; action int32[A*S]
+    and obs int32[A*S] of each group; the number of groups). When the valid observation
+    keys span at most `OBS_BINS` values, each action's present keys are a 64-bit mask
+    (an OR-reduction) and a pair's group is a population count below its bit (no sort,
+    no scatter over the pairs); otherwise one packed-key sort (`_group_sort`).
     """
-    m = act.shape[0]
+    a_num, size = valid.shape
+    m = a_num * size
     obs_u = obs.astype(jnp.int32).view(jnp.uint32) ^ jnp.uint32(0x80000000)
     lo = jnp.min(jnp.where(valid, obs_u, jnp.uint32(0xFFFFFFFF)))
     hi = jnp.max(jnp.where(valid, obs_u, jnp.uint32(0)))
     lo = jnp.where(jnp.any(valid), lo, jnp.uint32(0))
     fits = ~jnp.any(valid) | (hi - lo < jnp.uint32(OBS_BINS))
 
-    def binned(_):
-        nb = a_num * OBS_BINS
-        rel = jnp.where(valid, obs_u - lo, jnp.uint32(0)).astype(jnp.int32)
-        b = act * OBS_BINS + rel
-        present = jnp.zeros((nb,), bool).at[jnp.where(valid, b, nb)].set(True, mode="drop")
-        gid = jnp.cumsum(present, dtype=jnp.int32) - 1
-        num = jnp.sum(present, dtype=jnp.int32)
-        group = jnp.where(valid, gid[b], m)
-        bin_of = (
-            jnp.zeros((m,), jnp.int32)
-            .at[jnp.where(present, gid, m)]
-            .set(jnp.arange(nb, dtype=jnp.int32), mode="drop")
+    def masked(_):
+        rel = jnp.where(valid, obs_u - lo, jnp.uint32(0))
+        low = rel < 32
+        one = jnp.uint32(1)
+        bit_lo = jnp.where(valid & low, one << jnp.where(low, rel, 0), jnp.uint32(0))
+        bit_hi = jnp.where(valid & ~low, one << jnp.where(low, 0, rel - 32), jnp.uint32(0))
+        mask_lo = jax.lax.reduce(bit_lo, jnp.uint32(0), jax.lax.bitwise_or, (1,))  # [A]
+        mask_hi = jax.lax.reduce(bit_hi, jnp.uint32(0), jax.lax.bitwise_or, (1,))
+        count = _popcount(mask_lo) + _popcount(mask_hi)
+        offset = jnp.cumsum(count) - count  # [A] first group of each action
+        below_lo = jnp.where(low, (one << jnp.where(low, rel, 0)) - one, jnp.uint32(0xFFFFFFFF))
+        below_hi = jnp.where(low, jnp.uint32(0), (one << jnp.where(low, 0, rel - 32)) - one)
+        rank = _popcount(mask_lo[:, None] & below_lo) + _popcount(mask_hi[:, None] & below_hi)
+        group = jnp.where(valid, offset[:, None] + rank, m).reshape(m)
+        # Each present (action, key) bin is one group: its id from the same counts.
+        v = jnp.arange(OBS_BINS, dtype=jnp.uint32)
+        v_low = v < 32
+        bin_bit_lo = jnp.where(v_low, one << jnp.where(v_low, v, 0), jnp.uint32(0))
+        bin_bit_hi = jnp.where(v_low, jnp.uint32(0), one << jnp.where(v_low, 0, v - 32))
+        present = ((mask_lo[:, None] & bin_bit_lo) | (mask_hi[:, None] & bin_bit_hi)) != 0
+        bin_rank = (
+            _popcount(mask_lo[:, None] & (bin_bit_lo - one)) * v_low
+            + (_popcount(mask_lo[:, None]) + _popcount(mask_hi[:, None] & (bin_bit_hi - one)))
+            * ~v_low
         )
-        g_obs_u = lo + (bin_of % OBS_BINS).astype(jnp.uint32)
-        g_obs = (g_obs_u ^ jnp.uint32(0x80000000)).view(jnp.int32)
+        gid = jnp.where(present, offset[:, None] + bin_rank, m).reshape(-1)  # [A * BINS]
+        bins = jnp.arange(a_num * OBS_BINS, dtype=jnp.int32)
+        bin_of = jnp.zeros((m,), jnp.int32).at[gid].set(bins, mode="drop")
+        num = jnp.sum(count)
         g_valid = jnp.arange(m) < num
+        g_obs = ((lo + (bin_of % OBS_BINS).astype(jnp.uint32)) ^ jnp.uint32(0x80000000)).view(
+            jnp.int32
+        )
         return (
-            group,
+            group.astype(jnp.int32),
             jnp.where(g_valid, bin_of // OBS_BINS, 0),
             jnp.where(g_valid, g_obs, 0),
-            num,
+            num.astype(jnp.int32),
         )
 
     def sorted_(_):
-        inv = (~valid).astype(jnp.int32)
+        flat_valid = valid.reshape(m)
+        act = jnp.repeat(jnp.arange(a_num, dtype=jnp.int32), size)
+        inv = (~flat_valid).astype(jnp.int32)
         idx = jnp.arange(m, dtype=jnp.int32)
-        inv_s, act_s, obs_s, idx_s = _group_sort(inv, act, obs, idx, a_num)
+        inv_s, act_s, obs_s, idx_s = _group_sort(inv, act, obs.reshape(m), idx, a_num)
         valid_s = inv_s == 0
         prev_differs = jnp.concatenate(
             [jnp.ones((1,), bool), (act_s[1:] != act_s[:-1]) | (obs_s[1:] != obs_s[:-1])]
@@ -676,7 +700,7 @@ def _group_pairs(valid, act, obs, a_num: int):
         g_obs = jnp.zeros((m,), jnp.int32).at[seg].set(obs_s, mode="drop")
         return group, g_action, g_obs, jnp.sum(new_seg, dtype=jnp.int32)
 
-    return jax.lax.cond(fits, binned, sorted_, None)
+    return jax.lax.cond(fits, masked, sorted_, None)
 
 
 def compaction_sizes(params: SearchParams) -> tuple[int, ...]:
@@ -768,8 +792,9 @@ def _expand_children(
     ub = jnp.where(valid, jax.vmap(model.upper_bound)(flat_state), 0.0)
 
     # Group the (action, obs) pairs into the children: group ids in pair order.
-    act_flat = jnp.repeat(actions, size)
-    pair_group, g_action, g_obs, num_groups = _group_pairs(valid, act_flat, obs, a_num)
+    pair_group, g_action, g_obs, num_groups = _group_pairs(
+        valid.reshape(a_num, size), obs.reshape(a_num, size)
+    )
     g_weight = jax.ops.segment_sum(w_flat, pair_group, m)
     g_ub = jax.ops.segment_sum(w_flat * ub, pair_group, m)
 

@@ -100,6 +100,7 @@ class _RockSample:
         self.gpow = jnp.asarray(DISCOUNT ** np.arange(4 * n), jnp.float32)
         # The upper bound of every state (index = the packed state) when that table is
         # small: one lookup instead of k (XLA:CPU gathers dominate the bound's cost).
+        self.step_words, self.step_floats = self._step_tables()
         self.ub_table = None
         if n * n << k <= UB_TABLE_MAX:
             states = jnp.arange(n * n << k, dtype=jnp.int32)
@@ -113,7 +114,56 @@ class _RockSample:
     def pack(self, x, y, rocks):
         return ((y * self.n + x) << self.k) | rocks
 
+    def _step_tables(self):
+        """Per (cell, action): next cell, checked / sampled rock, exit flag (packed int32)
+        and the rock-independent reward and sensor efficiency (f32[2]), read from
+        `step_direct` itself, so that `step` is an exact rewrite with two lookups."""
+        n, k = self.n, self.k
+        a_num = 5 + k
+        cells = jnp.arange(n * n, dtype=jnp.int32)
+        acts = jnp.arange(a_num, dtype=jnp.int32)
+
+        def entry(cell, action):
+            x, y = cell % n, cell // n
+            out = self.step_direct(self.pack(x, y, jnp.int32(0)), action, jnp.zeros((1,)))
+            rock = jnp.where(
+                action == SAMPLE,
+                self.grid[cell],
+                jnp.where(action > SAMPLE, action - SAMPLE - 1, -1),
+            )
+            reward = jnp.where(action == SAMPLE, jnp.where(rock >= 0, 0.0, -100.0), out.reward)
+            ci = jnp.clip(action - SAMPLE - 1, 0, k - 1)
+            d = jnp.sqrt(
+                (x.astype(jnp.float32) - self.rock_xy[ci, 0]) ** 2
+                + (y.astype(jnp.float32) - self.rock_xy[ci, 1]) ** 2
+            )
+            eff = 0.5 * (1.0 + jnp.exp2(-d / HALF_EFFICIENCY_DISTANCE))
+            word = (out.state >> k) | ((rock + 1) << 8) | (out.terminal.astype(jnp.int32) << 13)
+            return word, jnp.stack([reward, eff])
+
+        words, floats = jax.jit(jax.vmap(jax.vmap(entry, (None, 0)), (0, None)))(cells, acts)
+        return words.reshape(-1), floats.reshape(-1, 2)
+
     def step(self, s, action, random):
+        """`step_direct` with table lookups (see `_step_tables`)."""
+        k = self.k
+        rocks = s & ((1 << k) - 1)
+        i = (s >> k) * (5 + k) + action
+        word = self.step_words[i]
+        floats = self.step_floats[i]
+        rock = ((word >> 8) & 31) - 1
+        good = (rocks >> jnp.maximum(rock, 0)) & 1
+        sample = (action == SAMPLE) & (rock >= 0)
+        reward = floats[0] + jnp.where(sample, jnp.where(good == 1, 10.0, -10.0), 0.0)
+        new_rocks = jnp.where(sample, rocks & ~(1 << jnp.maximum(rock, 0)), rocks)
+        seen = jnp.where(random[0] < floats[1], good, 1 - good)
+        obs = jnp.where(action > SAMPLE, seen, NONE).astype(jnp.int32)
+        nxt = (((word & 255) << k) | new_rocks).astype(jnp.int32)
+        terminal = ((word >> 13) & 1) == 1
+        return StepOutput(nxt, reward.astype(jnp.float32), obs, terminal)
+
+    def step_direct(self, s, action, random):
+        """The definition (Smith and Simmons 2004), computed directly."""
         u = random[0]
         n = self.n
         x, y, rocks = self.unpack(s)
