@@ -293,9 +293,8 @@ def search_init(
     )
     ub = jnp.where(w > 0, jax.vmap(model.upper_bound)(states), 0.0)
     lower, upper, util = _init_bounds(model, params, jnp.sum(w * lb), jnp.sum(w * ub), jnp.int32(0))
-    tree = empty_tree(
-        n + a * k, a, params.max_depth
-    )  # A*K slack slots: one expansion's window always fits
+    # A*K slack slots: one expansion's window always fits.
+    tree = empty_tree(n, a, params.max_depth, slack=a * k)
     tree = tree.replace(
         weight=tree.weight.at[_ROOT].set(1.0),
         lower=tree.lower.at[_ROOT].set(lower),
@@ -409,9 +408,10 @@ def _backup(tree: Tree, node: jax.Array, active: jax.Array) -> Tree:
 def _put(arr: jax.Array, i: jax.Array, value) -> jax.Array:
     """`arr[i] = value` (or the row `arr[i, :] = value`) as an in-place dynamic-update-slice.
 
-    Out-of-range indices are clamped by XLA onto the last slot, which is a slack slot that
-    never holds a node. (Scatters on loop-carried buffers were measured to copy the whole
-    array on XLA:CPU, an O(N) cost per write.)
+    Out-of-range indices are clamped by XLA onto the last slot, which never holds a node
+    (a slack slot of the belief-node arrays, row N of the action-node arrays). (Scatters
+    on loop-carried buffers were measured to copy the whole array on XLA:CPU, an O(N)
+    cost per write.)
     """
     value = jnp.asarray(value, arr.dtype)
     block = jnp.reshape(value, (1,) + arr.shape[1:])
@@ -522,7 +522,7 @@ def node_scenarios(model: Model, params: SearchParams, s: SearchState, node: jax
     """The K scenarios at belief node `node`, replayed from the root along its path.
 
     Returns (states pytree [K, ...], weights f32[K] (0 for scenarios not in the node),
-    scenario_steps int32[], the tree threaded through the path loop: use it for writes).
+    scenario_steps int32[], the tree (unchanged)).
     Scenario k is in the node when, at every edge (a, o) of the path, its step with
     action a gave observation key o and did not terminate.
     """
@@ -545,15 +545,15 @@ def _replay(
     d_max = params.max_depth
 
     def walk(c):
-        path_a, path_o, v, tree = c
+        path_a, path_o, v = c
         t = jnp.maximum(tree.depth[v] - 1, 0)
         path_a = path_a.at[t].set(tree.action[v])
         path_o = path_o.at[t].set(tree.obs[v])
-        return path_a, path_o, tree.parent[v], tree
+        return path_a, path_o, tree.parent[v]
 
     zeros = jnp.zeros((d_max,), jnp.int32)
-    path_a, path_o, _, tree = jax.lax.while_loop(
-        lambda c: (c[2] > _ROOT) & (c[3].depth[c[2]] > start), walk, (zeros, zeros, node, tree)
+    path_a, path_o, _ = jax.lax.while_loop(
+        lambda c: (c[2] > _ROOT) & (tree.depth[c[2]] > start), walk, (zeros, zeros, node)
     )
 
     def replay(t, c):

@@ -35,10 +35,11 @@ class Tree:
     util_upper: f32[N] DESPOT's unregularised ("utility") upper bound.
     default_value: f32[N] the default policy's value (weighted, discounted).
     expanded: bool[N].
-    child_start, child_count: int32[N, A] the node's obs-children per action.
-    q_reward: f32[N, A] weighted discounted step reward minus lambda.
-    q_lower, q_upper, q_util: f32[N, A] action-node bounds (-inf: illegal or unexpanded).
-    q_sum_lower, q_sum_upper, q_sum_util: f32[N, A] reward + sum of the children's bounds.
+    child_start, child_count: int32[N + 1, A] the node's obs-children per action (the
+        action-node arrays have N + 1 rows, the belief-node arrays N + A*K slots).
+    q_reward: f32[N + 1, A] weighted discounted step reward minus lambda.
+    q_lower, q_upper, q_util: f32[N + 1, A] action-node bounds (-inf: illegal or unexpanded).
+    q_sum_lower, q_sum_upper, q_sum_util: f32[N + 1, A] reward + sum of the children's bounds.
     num_nodes, num_expansions: int32[] slots used.
     path_bound: bool[D + 2] a static-shape marker: its length bounds a root-to-node path.
     """
@@ -86,10 +87,16 @@ class Tree:
         return self.q_lower.shape[-1]
 
 
-def empty_tree(num_nodes: int, num_actions: int, max_depth: int) -> Tree:
-    """An empty tree of static capacity (every slot unused, bounds -inf)."""
-    n, a = num_nodes, num_actions
-    neg = jnp.full((n, a), -jnp.inf, jnp.float32)
+def empty_tree(num_nodes: int, num_actions: int, max_depth: int, slack: int = 0) -> Tree:
+    """An empty tree of static capacity (every slot unused, bounds -inf).
+
+    Belief-node arrays get `num_nodes + slack` slots (the slack keeps an expansion's
+    window write in range); action-node arrays `[num_nodes + 1, A]` (only nodes below
+    `num_nodes` are expanded; the last row takes the writes of a no-op expansion).
+    """
+    n, a = num_nodes + slack, num_actions
+    rows = num_nodes + 1
+    neg = jnp.full((rows, a), -jnp.inf, jnp.float32)
     zeros_n = jnp.zeros((n,), jnp.float32)
     return Tree(
         parent=jnp.full((n,), Tree.NO_PARENT, jnp.int32),
@@ -102,8 +109,8 @@ def empty_tree(num_nodes: int, num_actions: int, max_depth: int) -> Tree:
         util_upper=zeros_n,
         default_value=zeros_n,
         expanded=jnp.zeros((n,), bool),
-        child_start=jnp.zeros((n, a), jnp.int32),
-        child_count=jnp.zeros((n, a), jnp.int32),
+        child_start=jnp.zeros((rows, a), jnp.int32),
+        child_count=jnp.zeros((rows, a), jnp.int32),
         q_reward=neg,
         q_lower=neg,
         q_upper=neg,
