@@ -1,7 +1,7 @@
 # Driving-style LSTM (4 classes: normal, longitudinally, laterally, both erratic).
 # Input: the paper's window [dx, dy, d_center] x 4 steps; `deltas` also feeds the LSTM the
 # standardised step-to-step changes of that window (computed inside the model), which
-# took test accuracy from 0.870 to 0.904 at the old schedule (docs/inference.md).
+# took test accuracy from 0.870 to 0.904 at the old schedule; this schedule: 0.919 (docs/inference.md).
 task: style
 seed: 0
 epochs: 40
@@ -13,7 +13,7 @@ model:
   deltas: true
 optimizer:
   name: adam
-  learning_rate: 0.006
+  learning_rate: 0.01
   schedule: cosine
   grad_clip: 1.0
 dataset:
