@@ -12,14 +12,19 @@ How it maps onto arrays:
   performs exactly one expansion; between expansions a cheap inner loop walks the tree
   (selection, trial ends, backups, new trials). Under `vmap` the costly expansion therefore
   runs once per iteration for the whole batch instead of once per descent step.
-- An expansion steps all (action, scenario) pairs of the leaf at once, groups the resulting
-  scenarios by (action, observation key) with one sort, and creates all children at once
-  (contiguous ids). Lower bounds come from default-policy rollouts of all (action, scenario)
-  pairs together, upper bounds from the model's per-state bound.
+- An expansion gathers the leaf's member scenarios into the smallest static lane count
+  that holds them (`compaction_sizes`: K, K/2, K/4, K/8), steps all (action, scenario)
+  pairs at once, groups them by (action, observation key) (bit masks and population
+  counts for small key spans, else one sort), and creates all children at once (contiguous
+  ids). Lower bounds come from default-policy rollouts of all valid pairs together (live
+  rollouts compacted as others end), upper bounds from the model's per-state bound.
+- A node's scenarios are replayed along its path, from the cached scenarios of the last
+  expanded node when that is its parent (the usual case within a trial), else from the
+  root.
 - Backups are incremental: an action node keeps `reward + sum of children bounds` and adds
   the change of the one child that changed, so a backup costs O(depth * A).
-- Capacity: if the children of an expansion do not fit in the N node slots (or the state
-  store is full), nothing is written, `capacity_exhausted` is set and the search stops.
+- Capacity: if the children of an expansion do not fit in the N node slots, nothing is
+  written, `capacity_exhausted` is set and the search stops.
 """
 
 from __future__ import annotations
