@@ -26,6 +26,7 @@ def test_shipped_weights_match_shipped_config(task):
     for key in ("hidden", "num_layers", "head", "deltas"):
         assert model[key] == getattr(config.model, key), key
     assert meta["forgetting"] == config.filter_forgetting
+    assert meta["fingerprint"] == config.fingerprint()  # everything but the epochs
 
 
 @pytest.mark.parametrize(
