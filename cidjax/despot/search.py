@@ -36,6 +36,7 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from cidjax.despot import base
@@ -1267,9 +1268,10 @@ def search_for_time(
             break
         limit += chunk
         s = cont_fn(s, jnp.int32(limit))
-        done = jax.device_get(s.done)
+        # Host numpy checks: a jnp call here would dispatch small XLA computations per chunk.
+        done, trials = jax.device_get((s.done, s.num_trials))
         chunks += 1
-        if bool(jnp.all(done)) and bool(jnp.all(jax.device_get(s.num_trials) < limit)):
+        if bool(np.all(done)) and bool(np.all(np.asarray(trials) < limit)):
             break
     out = out_fn(s)
     jax.block_until_ready(out.action)

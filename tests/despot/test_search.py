@@ -15,6 +15,7 @@ from cidjax.despot import (
     node_scenarios,
     sample_scenarios,
     search,
+    search_for_time,
     search_with_state,
 )
 from cidjax.despot.problems.tiger import LISTEN, tiger, tiger_model
@@ -199,3 +200,23 @@ def test_regularised_search_with_pruning_runs(tiger_run):
     assert int(out.num_trials) > 0 and int(out.action) in (0, 1, 2)
     assert np.all(np.isfinite(tree.lower[:n])) and np.all(np.isfinite(tree.upper[:n]))
     assert not np.array_equal(tree.q_reward[:n], plain.q_reward[:n])
+
+
+def test_timed_search_runs_trials_within_its_budget():
+    states, weights = _scenarios(0)
+    model = tiger_model()
+    # The first call compiles; the second is timed.
+    search_for_time(jax.random.PRNGKey(1), model, PARAMS, states, weights, 0.05)
+    out, used = search_for_time(jax.random.PRNGKey(1), model, PARAMS, states, weights, 0.05)
+    assert int(out.num_trials) >= 1 and int(out.action) == LISTEN
+    assert used < 5.0
+    batched, _ = search_for_time(
+        jax.random.split(jax.random.PRNGKey(1), 2),
+        model,
+        PARAMS,
+        jnp.stack([states, states]),
+        jnp.stack([weights, weights]),
+        0.05,
+        batched=True,
+    )
+    assert batched.action.shape == (2,) and np.all(np.asarray(batched.num_trials) >= 1)
