@@ -80,6 +80,21 @@ class SearchState:
     cache_weights: jax.Array
 
 
+def _compact_indices(mask: jax.Array, size: int) -> tuple[jax.Array, jax.Array]:
+    """Indices of the True entries of `mask` (bool[n]), in order, in `size` lanes.
+
+    Returns (int32[size] indices, 0 past the count; bool[size] lane holds an entry).
+    Entries past `size` are dropped: the caller checks that the count fits.
+    """
+    pos = jnp.cumsum(mask, dtype=jnp.int32) - 1
+    indices = (
+        jnp.zeros((size,), jnp.int32)
+        .at[jnp.where(mask, pos, size)]
+        .set(jnp.arange(mask.shape[0], dtype=jnp.int32), mode="drop")
+    )
+    return indices, jnp.arange(size) < jnp.sum(mask, dtype=jnp.int32)
+
+
 def _discount(model: Model, params: SearchParams) -> float:
     return float(model.discount if params.discount is None else params.discount)
 
@@ -197,7 +212,7 @@ def _rollout_values(
         jnp.int32(0),
         scenario,
     )
-    for i, width in enumerate(widths):
+    for i in range(len(widths)):
         nxt = widths[i + 1] if i + 1 < len(widths) else 0
 
         def cond(c, nxt=nxt):
@@ -216,13 +231,7 @@ def _rollout_values(
             break
         # At most `nxt` rollouts are still running: gather them into `nxt` lanes.
         alive = alive & ~ended
-        pos = jnp.cumsum(alive, dtype=jnp.int32) - 1
-        pick = (
-            jnp.zeros((nxt,), jnp.int32)
-            .at[jnp.where(alive, pos, nxt)]
-            .set(jnp.arange(width, dtype=jnp.int32), mode="drop")
-        )
-        live = jnp.arange(nxt) < jnp.sum(alive, dtype=jnp.int32)
+        pick, live = _compact_indices(alive, nxt)
         lanes = jnp.where(live, lanes[pick], 0)
         c = (
             t,
@@ -758,13 +767,7 @@ def _expand_children(
     member = w > 0
     if size < k:
         # The members, in scenario order, into `size` lanes (the caller checked the count).
-        pos = jnp.cumsum(member, dtype=jnp.int32) - 1
-        lanes = (
-            jnp.zeros((size,), jnp.int32)
-            .at[jnp.where(member, pos, size)]
-            .set(jnp.arange(k, dtype=jnp.int32), mode="drop")
-        )
-        lane_ok = jnp.arange(size) < jnp.sum(member, dtype=jnp.int32)
+        lanes, lane_ok = _compact_indices(member, size)
         states = take_state(states, lanes)
         w = jnp.where(lane_ok, w[lanes], 0.0)
         member = w > 0
