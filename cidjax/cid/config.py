@@ -79,6 +79,11 @@ class CIDConfig:
     proposal_shift: float = 0.5  # noise mean shift toward the ego, in units of sigma
     style_mix: float = 0.3  # root proposal: q(style) = (1 - mix) p + mix * uniform(erratic)
 
+    @property
+    def value_steps(self) -> int:
+        """Steps from the root that values cover: the search depth plus the leaf tail."""
+        return self.depth + self.leaf_tail_steps
+
     def __post_init__(self) -> None:
         def positive_int(name: str) -> None:
             value = getattr(self, name)

@@ -146,6 +146,16 @@ def ego_d_safe(config: CIDConfig, params: CIDParams, leader: jax.Array) -> jax.A
     return config.ego_d_safe + jnp.where(leader >= 0, extra, 0.0)
 
 
+def _lateral_threats(
+    config: CIDConfig, params: CIDParams, lane: jax.Array, ego_lane: jax.Array
+) -> jax.Array:
+    """bool[V]: vehicles in a lane next to `ego_lane` that the ego believes laterally
+    erratic (P >= lateral_threat_probability): they may swerve in, so they count as its
+    leaders (`lane` int32[V] is every vehicle's lane)."""
+    threat = params.lat_erratic >= config.lateral_threat_probability
+    return threat & (jnp.abs(lane - ego_lane) == 1)
+
+
 def _leaders(config: CIDConfig, params: CIDParams, state: CIDState) -> trajectory.Leader:
     """The leader of every vehicle (fields [V]) in its current or target lane.
 
@@ -157,9 +167,7 @@ def _leaders(config: CIDConfig, params: CIDParams, state: CIDState) -> trajector
     v = state.x.shape[0]
     other_lane = lane[None, :]
     in_lane = (other_lane == lane[:, None]) | (other_lane == state.target_lane[:, None])
-    threat = params.lat_erratic >= config.lateral_threat_probability
-    adjacent = jnp.abs(lane - state.target_lane[0]) == 1
-    ego_row = in_lane[0] | (threat & adjacent)
+    ego_row = in_lane[0] | _lateral_threats(config, params, lane, state.target_lane[0])
     candidate = in_lane.at[0].set(ego_row)
     candidate = candidate & params.valid[None, :] & ~jnp.eye(v, dtype=bool)
     return trajectory.find_leader(
@@ -412,11 +420,11 @@ def upper_bound(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Ar
     step and then one per `lane_change_time`, weighted by the lane-term factor at the
     current position (the smallest one ahead).
     """
-    steps_left = config.depth + config.leaf_tail_steps - state.depth
+    steps_left = config.value_steps - state.depth
     road = params.road
     d0 = road_lib.lanes_to_destination(road, state.y[0]).astype(jnp.float32)
     d_max = jnp.maximum(road.num_lanes - 1, 1).astype(jnp.float32)
-    k = jnp.arange(config.depth + config.leaf_tail_steps + 1, dtype=jnp.float32)
+    k = jnp.arange(config.value_steps + 1, dtype=jnp.float32)
     per_lane = config.lane_change_time / STEP_SECONDS
     d = jnp.maximum(d0 - 1.0 - jnp.floor(k / per_lane), 0.0)
     weight = config.lane_weight * lane_term_factor(config, road, state.x[0])
@@ -437,14 +445,13 @@ def lane_speed(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Arr
     road = params.road
     lane = road_lib.lane_index(road, state.y)
     target = state.target_lane[0]
-    threat = params.lat_erratic >= config.lateral_threat_probability
-    candidate = (lane == target) | (threat & (jnp.abs(lane - target) == 1))
+    candidate = (lane == target) | _lateral_threats(config, params, lane, target)
     candidate = (candidate & params.valid).at[0].set(False)
     leader = trajectory.find_leader(
         state.x[0], params.length[0], state.x, params.length, state.speed, candidate
     )
     v_max = road.speed_limit
-    horizon_s = (config.depth + config.leaf_tail_steps - state.depth) * STEP_SECONDS
+    horizon_s = (config.value_steps - state.depth) * STEP_SECONDS
     closing = jnp.maximum(v_max - leader.speed, 0.0)
     caught = (leader.index >= 0) & (leader.gap < closing * horizon_s)
     return jnp.where(caught, jnp.minimum(leader.speed, v_max), v_max)
@@ -467,7 +474,7 @@ def leaf_value(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Arr
     v_max = road.speed_limit
     v0 = jnp.minimum(state.speed[0], v_max)
     v_lane = lane_speed(config, params, state)
-    k = jnp.arange(config.depth + config.leaf_tail_steps, dtype=jnp.float32)
+    k = jnp.arange(config.value_steps, dtype=jnp.float32)
     ramp = config.ego_a_max * STEP_SECONDS * (k + 1.0)
     speed = jnp.where(v_lane >= v0, jnp.minimum(v0 + ramp, v_lane), jnp.maximum(v0 - ramp, v_lane))
     x_ahead = state.x[0] + jnp.cumsum(speed) * STEP_SECONDS
@@ -475,7 +482,7 @@ def leaf_value(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Arr
         -config.lane_weight * d / d_max * lane_term_factor(config, road, x_ahead)
         + config.speed_weight * (speed - v_max) / v_max
     )
-    left = jnp.maximum(config.depth + config.leaf_tail_steps - state.depth, 0)
+    left = jnp.maximum(config.value_steps - state.depth, 0)
     total = jnp.sum(jnp.where(k < left, per_step * config.discount**k, 0.0))
     return jnp.where(state.terminal, 0.0, total)
 

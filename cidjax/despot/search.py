@@ -41,7 +41,7 @@ from flax import struct
 
 from cidjax.despot import base
 from cidjax.despot.base import Model, SearchOutput, SearchParams, State, StepOutput
-from cidjax.despot.tree import Tree, empty_tree, gap, take_state, weu
+from cidjax.despot.tree import Tree, empty_tree, excess_uncertainty, gap, take_state, weu
 
 _ROOT = Tree.ROOT_INDEX
 _POLICY_KEY_SALT = 0x0D5EED
@@ -587,6 +587,22 @@ def _bits(n: int) -> int:
     return max(int(n - 1).bit_length(), 1)
 
 
+def _ordered_u32(keys: jax.Array) -> jax.Array:
+    """An order-preserving map of int32 keys onto uint32 (inverse: `_from_ordered_u32`)."""
+    return keys.astype(jnp.int32).view(jnp.uint32) ^ jnp.uint32(0x80000000)
+
+
+def _from_ordered_u32(u: jax.Array) -> jax.Array:
+    return (u ^ jnp.uint32(0x80000000)).view(jnp.int32)
+
+
+def _valid_span(valid: jax.Array, keys_u: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(lowest, highest) uint32 key among the valid entries ((0, 0) when none is valid)."""
+    lo = jnp.min(jnp.where(valid, keys_u, jnp.uint32(0xFFFFFFFF)))
+    hi = jnp.max(jnp.where(valid, keys_u, jnp.uint32(0)))
+    return jnp.where(jnp.any(valid), lo, jnp.uint32(0)), hi
+
+
 def _group_sort(inv, act, obs, idx, a_num: int):
     """Sort M entries by (invalid, action, observation key), carrying the entry index.
 
@@ -604,8 +620,7 @@ def _group_sort(inv, act, obs, idx, a_num: int):
     obs_bits = 32 - idx_bits - group_bits
     valid = inv == 0
     group = jnp.where(valid, act, a_num).astype(jnp.uint32)
-    # Order-preserving map of int32 onto uint32.
-    obs_u = obs.astype(jnp.int32).view(jnp.uint32) ^ jnp.uint32(0x80000000)
+    obs_u = _ordered_u32(obs)
     idx_u = idx.astype(jnp.uint32)
 
     def by_rank(_):
@@ -618,8 +633,7 @@ def _group_sort(inv, act, obs, idx, a_num: int):
     if obs_bits < 1:
         idx_s = by_rank(None)
     else:
-        lo = jnp.min(jnp.where(valid, obs_u, jnp.uint32(0xFFFFFFFF)))
-        hi = jnp.max(jnp.where(valid, obs_u, jnp.uint32(0)))
+        lo, hi = _valid_span(valid, obs_u)
         fits = ~jnp.any(valid) | (hi - lo < jnp.uint32(1 << obs_bits))
 
         def packed(_):
@@ -652,10 +666,8 @@ def _group_pairs(valid: jax.Array, obs: jax.Array):
     """
     a_num, size = valid.shape
     m = a_num * size
-    obs_u = obs.astype(jnp.int32).view(jnp.uint32) ^ jnp.uint32(0x80000000)
-    lo = jnp.min(jnp.where(valid, obs_u, jnp.uint32(0xFFFFFFFF)))
-    hi = jnp.max(jnp.where(valid, obs_u, jnp.uint32(0)))
-    lo = jnp.where(jnp.any(valid), lo, jnp.uint32(0))
+    obs_u = _ordered_u32(obs)
+    lo, hi = _valid_span(valid, obs_u)
     fits = ~jnp.any(valid) | (hi - lo < jnp.uint32(OBS_BINS))
 
     def masked(_):
@@ -688,9 +700,7 @@ def _group_pairs(valid: jax.Array, obs: jax.Array):
         bin_of = jnp.zeros((m,), jnp.int32).at[gid].set(bins, mode="drop")
         num = jnp.sum(count)
         g_valid = jnp.arange(m) < num
-        g_obs = ((lo + (bin_of % OBS_BINS).astype(jnp.uint32)) ^ jnp.uint32(0x80000000)).view(
-            jnp.int32
-        )
+        g_obs = _from_ordered_u32(lo + (bin_of % OBS_BINS).astype(jnp.uint32))
         return (
             group.astype(jnp.int32),
             jnp.where(g_valid, bin_of // OBS_BINS, 0),
@@ -1020,7 +1030,7 @@ def _walk(
         lo = jnp.minimum(start_id, tree.capacity - width)
         sl = lambda x: jax.lax.dynamic_slice(x, (lo,), (width,))  # noqa: E731
         ids = lo + jnp.arange(width, dtype=jnp.int32)
-        scores = (sl(tree.upper) - sl(tree.lower)) - xi * sl(tree.weight) * root_gap
+        scores = excess_uncertainty(sl(tree.upper), sl(tree.lower), sl(tree.weight), root_gap, xi)
         in_range = (ids >= start_id) & (ids < start_id + count)
         scores = jnp.where(in_range, scores, -jnp.inf)
         # DESPOT keeps the last child with the maximal WEU (>=), children in obs order.

@@ -129,9 +129,18 @@ def gap(tree: Tree, node: jax.Array) -> jax.Array:
     return tree.upper[node] - tree.lower[node]
 
 
+def excess_uncertainty(
+    upper: jax.Array, lower: jax.Array, weight: jax.Array, root_gap: jax.Array, xi: float
+) -> jax.Array:
+    """DESPOT's weighted excess uncertainty from node bounds and weights (any shape)."""
+    return (upper - lower) - xi * weight * root_gap
+
+
 def weu(tree: Tree, node: jax.Array, xi: float) -> jax.Array:
     """DESPOT's weighted excess uncertainty: gap(b) - xi * weight(b) * gap(root)."""
-    return gap(tree, node) - xi * tree.weight[node] * gap(tree, Tree.ROOT_INDEX)
+    return excess_uncertainty(
+        tree.upper[node], tree.lower[node], tree.weight[node], gap(tree, Tree.ROOT_INDEX), xi
+    )
 
 
 def take_state(states: State, index: jax.Array) -> State:

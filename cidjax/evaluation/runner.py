@@ -115,9 +115,8 @@ def fingerprint(
     seed, world, every planner's full settings (its frozen dataclass, config included)
     and a digest of the classifier weights, so that a resume with other settings or
     weights is refused instead of mixing results."""
-    overrides = dict(settings.planner_overrides)
     planner_settings = {
-        p: repr(make_planner(p, **dict(overrides.get(p, ())))) for p in sorted(settings.planners)
+        p: repr(make_planner(p, **settings.overrides_for(p))) for p in sorted(settings.planners)
     }
     digest = hashlib.sha256()
     for leaf in jax.tree.leaves(classifiers):
@@ -127,7 +126,9 @@ def fingerprint(
         "seed": settings.seed,
         "episodes": settings.episodes,
         "planners": sorted(settings.planners),
-        "planner_overrides": {p: {k: repr(v) for k, v in kv} for p, kv in overrides.items()},
+        "planner_overrides": {
+            p: {k: repr(v) for k, v in kv} for p, kv in settings.planner_overrides
+        },
         "planner_settings": planner_settings,
         "classifiers_sha256": digest.hexdigest(),
         "world_config": repr(world_config),

@@ -114,7 +114,7 @@ class LSTMClassifier(nnx.Module):
         if not self.config.deltas:
             self.set_normalisation(flat.mean(0), flat.std(0))
             return
-        d = np.diff(windows, axis=1).reshape(-1, windows.shape[-1])
+        d = window_deltas(windows).reshape(-1, windows.shape[-1])
         self.set_normalisation(flat.mean(0), flat.std(0), d.mean(0), d.std(0))
 
 

@@ -32,12 +32,14 @@ def test_fit_normalisation_fits_delta_statistics():
     assert model(jnp.asarray(w)).shape == (64, 4)
 
 
-def test_deltas_change_the_output_of_a_window_with_the_same_values_reordered():
-    """The delta channel sees the order of steps (the LSTM would too; a smoke check)."""
+def test_the_delta_channel_reaches_the_output():
+    """Shifting only the delta statistics changes the logits: the channel is wired in."""
     model = make_model(ModelConfig(3, 4, hidden=8, head=0, deltas=True), 0)
     model.fit_normalisation(_windows())
     w = jnp.asarray(_windows(2, seed=1))
-    assert not np.allclose(model(w), model(w[:, ::-1]))
+    before = np.asarray(model(w))
+    model.delta_mean[...] = model.delta_mean[...] + 1.0
+    assert not np.allclose(model(w), before)
 
 
 def test_delta_model_needs_delta_statistics():
