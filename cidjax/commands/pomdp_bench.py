@@ -11,7 +11,14 @@ import os
 
 from cidjax.io import atomic_write_json
 
-PROBLEMS = ("tiger", "rocksample-7-8", "rocksample-11-11", "rocksample-15-15", "tag")
+PROBLEMS = (
+    "tiger",
+    "rocksample-7-8",
+    "rocksample-11-11",
+    "rocksample-15-15",
+    "tag",
+    "tag-shr",
+)  # = cidjax.despot.problems.PROBLEM_NAMES (kept literal: no jax import for --help)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -8,6 +8,7 @@ weighted particle filter. Validation problems live in `cidjax.despot.problems`.
 """
 
 from cidjax.despot.base import (
+    BeliefPolicyFn,
     DefaultPolicyFn,
     LegalActionsFn,
     Model,
@@ -18,6 +19,7 @@ from cidjax.despot.base import (
     StepFn,
     StepOutput,
     ValueFn,
+    mode_state_policy,
     scenario_keys,
 )
 from cidjax.despot.belief import ParticleBelief, UpdateInfo, sample_scenarios
@@ -37,6 +39,7 @@ from cidjax.despot.search import (
 from cidjax.despot.tree import Tree
 
 __all__ = [
+    "BeliefPolicyFn",
     "DefaultPolicyFn",
     "LegalActionsFn",
     "Model",
@@ -53,6 +56,7 @@ __all__ = [
     "ValueFn",
     "belief_update",
     "check_model",
+    "mode_state_policy",
     "node_scenarios",
     "scenario_keys",
     "sample_scenarios",

@@ -96,6 +96,20 @@ for the rollout value to be a lower bound."""
 ValueFn = Callable[[State], Array]
 """`value(state) -> f32[]` a per-state value-to-go (upper bound, lower bound, leaf value)."""
 
+BeliefPolicyFn = Callable[[State, Array, Array, Array, int], Array]
+"""`belief_policy(states, weights, sets, last_obs, num_sets) -> int32[M]`: a default policy
+over particle SETS (DESPOT's belief-level default policies, e.g. its ModeStatePolicy).
+
+states: pytree `[M, ...]`; weights: f32[M] (the scenarios' weights; 0: not in any set);
+sets: int32[M], the set of each entry (a set outside `[0, num_sets)` or weight 0: in
+none); last_obs: int32[M] each entry's last observation key; num_sets: a static int.
+Returns each entry's action. Within a rollout from a new node, the node's running
+scenarios are one set. The action of an entry must be the same for all entries of its set
+with the same `last_obs` (a function of the set's entries and the observation): then the
+rollout is the value of a policy the agent can execute from the node (it knows the node,
+the steps taken and its last observation), hence a lower bound in DESPOT's sense. Written
+with segment operations (`jax.ops.segment_sum`, ...); see `mode_state_policy`."""
+
 
 ObsLikelihoodFn = Callable[[State, Array, Array], Array]
 """`obs_likelihood(next_state, action, obs) -> f32[]` p(obs | next_state, action)."""
@@ -119,6 +133,10 @@ class Model:
     proposal_step: optional importance-sampling step, `ProposalStepFn` (default: `step`, p/q=1).
     obs_likelihood: optional `ObsLikelihoodFn` for the particle filter (default: a particle
         survives when its simulated observation key equals the real one).
+    belief_policy: optional `BeliefPolicyFn`, a default policy over the node's particle set
+        (DESPOT's belief-level default policies). When given, rollouts use it instead of
+        `default_policy` (which may then be None) and the root's default action is its
+        action for the root's scenarios. Not allowed together with `lower_bound`.
     num_random: None: `step` and `default_policy` receive a PRNG key per (scenario, depth);
         an int R: they receive `random: f32[R]` uniforms in [0, 1) instead (DESPOT's random
         number streams), drawn by a cheap counter hash at search start -- several times
@@ -139,6 +157,7 @@ class Model:
     obs_likelihood: ObsLikelihoodFn | None = None
     num_random: int | None = None
     name: str = "pomdp"
+    belief_policy: BeliefPolicyFn | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.num_actions, int) or self.num_actions < 1:
@@ -149,8 +168,17 @@ class Model:
             not isinstance(self.num_random, int) or self.num_random < 1
         ):
             raise ValueError(f"Model.num_random must be None or an int >= 1: {self.num_random!r}")
-        if self.default_policy is None and self.lower_bound is None:
-            raise ValueError("Model needs a default_policy (rollouts) or a lower_bound function")
+        if self.default_policy is None and self.lower_bound is None and self.belief_policy is None:
+            raise ValueError(
+                "Model needs a default_policy or belief_policy (rollouts) or a lower_bound"
+            )
+        if self.belief_policy is not None and self.lower_bound is not None:
+            raise ValueError(
+                "Model.belief_policy and Model.lower_bound exclude each other (a lower_bound "
+                "replaces the rollouts the belief policy would drive)"
+            )
+        if self.belief_policy is not None and not callable(self.belief_policy):
+            raise ValueError("Model.belief_policy must be callable")
         for field in ("step", "upper_bound"):
             if not callable(getattr(self, field)):
                 raise ValueError(f"Model.{field} must be callable")
@@ -176,6 +204,9 @@ class SearchParams:
         that holds them, so that its cost scales with the node's scenario count rather
         than K. 1 turns compaction off; each level compiles one more copy of the
         expansion (compile time grows with the levels, results do not change).
+    belief_policy_sets: with a `Model.belief_policy`, the rollouts of an expansion's
+        children run `belief_policy_sets` children (particle sets) at a time (a loop over
+        chunks of children; results do not depend on it).
     """
 
     num_scenarios: int = 500
@@ -187,9 +218,17 @@ class SearchParams:
     num_trials: int = 100
     max_policy_sim_len: int = 90
     compaction_levels: int = 4
+    belief_policy_sets: int = 16
 
     def __post_init__(self) -> None:
-        for field in ("num_scenarios", "max_depth", "num_nodes", "num_trials", "compaction_levels"):
+        for field in (
+            "num_scenarios",
+            "max_depth",
+            "num_nodes",
+            "num_trials",
+            "compaction_levels",
+            "belief_policy_sets",
+        ):
             value = getattr(self, field)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"SearchParams.{field} must be an int >= 1, got {value!r}")
@@ -236,6 +275,46 @@ class SearchOutput:
     max_depth_reached: Array
     capacity_exhausted: Array
     scenario_steps: Array
+
+
+def mode_state_policy(
+    state_index: Callable[[State], Array],
+    num_indices: int,
+    state_action: Callable[[State], Array],
+) -> BeliefPolicyFn:
+    """DESPOT's ModeStatePolicy as a `BeliefPolicyFn`: every entry of a set takes the action
+    that `state_action` (a policy of the fully observable problem, e.g. its MDP policy)
+    gives the set's most likely state (it ignores `last_obs`: DESPOT also splits a set by
+    observation, which a model can add by passing per-observation sets or weights, as
+    Tag does).
+
+    state_index: `(state) -> int32[]` in `[0, num_indices)`, the discrete state (DESPOT's
+    StateIndexer; the mode is the index with the largest summed weight, the lowest index
+    among ties); state_action: `(state) -> int32[]`, applied to the set's first entry
+    with that index.
+    """
+
+    def policy(states: State, weights: Array, sets: Array, last_obs: Array, num_sets: int) -> Array:
+        del last_obs
+        m = weights.shape[0]
+        idx = jnp.clip(jax.vmap(state_index)(states).astype(jnp.int32), 0, num_indices - 1)
+        member = (weights > 0) & (sets >= 0) & (sets < num_sets)
+        bins = num_sets * num_indices
+        seg = jnp.where(member, sets * num_indices + idx, bins)
+        hist = jax.ops.segment_sum(jnp.where(member, weights, 0.0), seg, bins)
+        best = jnp.argmax(hist.reshape(num_sets, num_indices), axis=1).astype(jnp.int32)
+        own = jnp.clip(sets, 0, num_sets - 1)
+        match = member & (idx == best[own])
+        first = jax.ops.segment_min(
+            jnp.where(match, jnp.arange(m, dtype=jnp.int32), m),
+            jnp.where(match, sets, num_sets),
+            num_sets,
+        )
+        first = jnp.clip(first, 0, m - 1)  # an empty set: any entry
+        rep = jax.tree_util.tree_map(lambda x: x[first], states)
+        return jax.vmap(state_action)(rep).astype(jnp.int32)[own]
+
+    return policy
 
 
 def scenario_keys(stream_key: PRNGKey, num_scenarios: int, depth: int) -> PRNGKey:

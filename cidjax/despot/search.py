@@ -142,6 +142,16 @@ def check_model(model: Model, state: State, key: jax.Array) -> None:
     if model.default_policy is not None:
         act = jax.eval_shape(model.default_policy, state, jnp.int32(0), key)
         base.check_scalar(act, jnp.integer, f"{model.name}: default_policy")
+    if model.belief_policy is not None:
+        pair = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), state)
+        obs2 = jnp.zeros((2,), jnp.int32)
+        acts = jax.eval_shape(
+            lambda st: model.belief_policy(
+                st, jnp.ones((2,), jnp.float32), jnp.array([0, 1], jnp.int32), obs2, 3
+            ),
+            pair,
+        )
+        base.check_array(acts, (2,), jnp.integer, f"{model.name}: belief_policy")
     if model.legal_actions is not None:
         legal = jax.eval_shape(model.legal_actions, state)
         base.check_array(legal, (model.num_actions,), jnp.bool_, f"{model.name}: legal_actions")
@@ -168,6 +178,9 @@ def _rollout_values(
     scenario: jax.Array,
     active: jax.Array,
     start_depth: jax.Array,
+    weight: jax.Array | None = None,
+    sets: jax.Array | None = None,
+    num_sets: int = 1,
 ) -> tuple[jax.Array, jax.Array]:
     """Lower-bound values of M scenario states (flat batch), relative to `start_depth`.
 
@@ -175,6 +188,12 @@ def _rollout_values(
     Returns (values f32[M], scenario_steps int32[]). The default policy runs from depth
     `start_depth` until termination, the end of the random stream (depth D) or
     `max_policy_sim_len` steps, then `leaf_value` is added.
+
+    With a `model.belief_policy`, the entries form particle sets (`sets`: int32[M] in
+    `[0, num_sets)`, `weight`: f32[M] the scenario weights) and at every step the running
+    entries take the actions the belief policy gives them from their set's running
+    entries and their last observations (DESPOT's rollout of a belief-level default
+    policy over a node's particles).
 
     The rollouts still running are compacted as they end: the loop runs at width M until
     at most M/2 are alive, gathers those into M/2 lanes, and so on (`compaction_levels`
@@ -188,17 +207,24 @@ def _rollout_values(
     m = last_obs.shape[0]
     widths = _lane_sizes(m, params.compaction_levels)
 
+    belief = model.belief_policy is not None
+
     def body(c):
-        t, s, obs, alive, value, disc, steps, scen = c
+        t, s, obs, alive, value, disc, steps, scen, extra = c
         step_keys = keys[scen, t]
-        policy_keys = _policy_random(model, step_keys)
-        act = jax.vmap(model.default_policy)(s, obs, policy_keys).astype(jnp.int32)
+        if belief:
+            wgt, own = extra
+            act = model.belief_policy(s, jnp.where(alive, wgt, 0.0), own, obs, num_sets)
+            act = act.astype(jnp.int32)
+        else:
+            policy_keys = _policy_random(model, step_keys)
+            act = jax.vmap(model.default_policy)(s, obs, policy_keys).astype(jnp.int32)
         out = jax.vmap(model.step)(s, act, step_keys)
         value = value + jnp.where(alive, disc * out.reward, 0.0)
         steps = steps + jnp.sum(alive, dtype=jnp.int32)
         alive = alive & ~out.terminal
         obs = out.obs.astype(jnp.int32)
-        return t + 1, out.state, obs, alive, value, disc * gamma, steps, scen
+        return t + 1, out.state, obs, alive, value, disc * gamma, steps, scen, extra
 
     total = jnp.zeros((m,), jnp.float32)
     lanes = jnp.arange(m, dtype=jnp.int32)
@@ -211,6 +237,7 @@ def _rollout_values(
         jnp.float32(1.0),
         jnp.int32(0),
         scenario,
+        (weight.astype(jnp.float32), sets.astype(jnp.int32)) if belief else (),
     )
     for i in range(len(widths)):
         nxt = widths[i + 1] if i + 1 < len(widths) else 0
@@ -219,7 +246,7 @@ def _rollout_values(
             return (c[0] < stop) & (jnp.sum(c[3], dtype=jnp.int32) > nxt)
 
         c = jax.lax.while_loop(cond, body, c)
-        t, s, obs, alive, value, disc, steps, scen = c
+        t, s, obs, alive, value, disc, steps, scen, extra = c
         # Rollouts cut at the end of the stream get the leaf value; every lane's value
         # so far goes to its entry (lanes of an earlier compaction's padding add 0).
         ended = t >= stop
@@ -242,6 +269,7 @@ def _rollout_values(
             disc,
             steps,
             scen[pick],
+            take_state(extra, pick),
         )
     return total, c[6]
 
@@ -296,6 +324,7 @@ def search_init(
     w = w / jnp.maximum(jnp.sum(w), 1e-30)
     root_obs = jnp.asarray(root_obs, jnp.int32)
 
+    root_set = jnp.zeros((k,), jnp.int32)  # belief_policy: the root's scenarios, one set
     lb, steps = _rollout_values(
         model,
         params,
@@ -305,6 +334,8 @@ def search_init(
         jnp.arange(k, dtype=jnp.int32),
         w > 0,
         jnp.int32(0),
+        weight=w,
+        sets=root_set,
     )
     ub = jnp.where(w > 0, jax.vmap(model.upper_bound)(states), 0.0)
     lower, upper, util = _init_bounds(model, params, jnp.sum(w * lb), jnp.sum(w * ub), jnp.int32(0))
@@ -319,7 +350,10 @@ def search_init(
         obs=tree.obs.at[_ROOT].set(root_obs),
         num_nodes=jnp.int32(1),
     )
-    if model.default_policy is not None:
+    if model.belief_policy is not None:
+        root_action = model.belief_policy(states, w, root_set, jnp.full((k,), root_obs), 1)
+        root_action = root_action[jnp.argmax(w)].astype(jnp.int32)
+    elif model.default_policy is not None:
         best = jnp.argmax(w)
         root_action = model.default_policy(
             take_state(states, best), root_obs, _policy_random(model, keys[best, 0])
@@ -848,6 +882,42 @@ def _expand_children(
     )
 
 
+def _belief_rollouts(
+    model: Model, params: SearchParams, keys: jax.Array, ch: _Children, depth: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """Rollout values of the children's pairs under `model.belief_policy`: each child
+    (group) is one particle set; `params.belief_policy_sets` children at a time (a loop
+    over chunks of children, usually one)."""
+    m_full = ch.pair_group.shape[0]
+    chunk = min(params.belief_policy_sets, m_full)
+
+    def cond(c):
+        return c[0] < ch.num_groups
+
+    def body(c):
+        lo, total, steps = c
+        own = ch.pair_group - lo
+        in_chunk = ch.pair_valid & (own >= 0) & (own < chunk)
+        lb, st = _rollout_values(
+            model,
+            params,
+            keys,
+            ch.pair_state,
+            ch.pair_obs,
+            ch.pair_scenario,
+            in_chunk,
+            depth,
+            weight=ch.pair_weight,
+            sets=jnp.where(in_chunk, own, chunk),
+            num_sets=chunk,
+        )
+        return lo + chunk, total + jnp.where(in_chunk, lb, 0.0), steps + st
+
+    init = (jnp.int32(0), jnp.zeros((m_full,), jnp.float32), jnp.int32(0))
+    _, total, steps = jax.lax.while_loop(cond, body, init)
+    return total, steps
+
+
 def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array, go: jax.Array):
     """Expand belief node `node` with all its actions at once (no-op unless `go`).
 
@@ -883,16 +953,19 @@ def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array,
     if ch.pair_state is not None:
         # Default-policy rollouts of all valid (action, scenario) pairs together; their
         # lanes are compacted as rollouts end (`_rollout_values`).
-        lb, roll_steps = _rollout_values(
-            model,
-            params,
-            s.keys,
-            ch.pair_state,
-            ch.pair_obs,
-            ch.pair_scenario,
-            ch.pair_valid,
-            child_depth,
-        )
+        if model.belief_policy is None:
+            lb, roll_steps = _rollout_values(
+                model,
+                params,
+                s.keys,
+                ch.pair_state,
+                ch.pair_obs,
+                ch.pair_scenario,
+                ch.pair_valid,
+                child_depth,
+            )
+        else:
+            lb, roll_steps = _belief_rollouts(model, params, s.keys, ch, child_depth)
         g_lb = jax.ops.segment_sum(ch.pair_weight * lb, ch.pair_group, m_full)
     g_valid = jnp.arange(m_full) < ch.num_groups
     lower, upper, util = _init_bounds(

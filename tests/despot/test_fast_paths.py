@@ -17,7 +17,15 @@ import pytest
 
 from cidjax.despot import SearchParams, sample_scenarios, search_with_state
 from cidjax.despot.problems.rocksample import rocksample
-from cidjax.despot.problems.tag import EAST, NORTH, SOUTH, TAG, WEST, _tag_instance, tag
+from cidjax.despot.problems.tag import (
+    EAST,
+    NORTH,
+    SOUTH,
+    TAG,
+    WEST,
+    _tag_instance,
+    tag_model,
+)
 from cidjax.despot.problems.tiger import tiger, tiger_model
 
 search_lib = importlib.import_module("cidjax.despot.search")
@@ -95,8 +103,10 @@ def test_scenario_compaction_gives_the_same_tree():
     assert np.min(tree4.weight[:n][tree4.expanded[:n]]) * k <= 8
 
 
-def test_rollout_compaction_gives_the_same_values():
-    model = tag().model
+@pytest.mark.parametrize("default", ["shr", "mode-mdp"])
+def test_rollout_compaction_gives_the_same_values(default):
+    # Per-scenario (SHR) and belief-level (MODE-MDP, sets of entries) rollouts.
+    model = tag_model(default)
     k, m = 64, 256
     params = SearchParams(num_scenarios=k, max_depth=40, max_policy_sim_len=40)
     keys = jax.random.PRNGKey(3)
@@ -106,12 +116,14 @@ def test_rollout_compaction_gives_the_same_values():
     scenario = jnp.arange(m, dtype=jnp.int32) % k
     active = jnp.arange(m) % 5 != 0
     obs = jnp.where(cells[:, 0] == cells[:, 1], 29, cells[:, 0]).astype(jnp.int32)
+    weight = jnp.where(active, 1.0 / m, 0.0)
+    sets = jnp.arange(m, dtype=jnp.int32) % 3
     results = []
     for levels in (1, 4):
         p = dataclasses.replace(params, compaction_levels=levels)
         fn = jax.jit(
             lambda st, p=p: search_lib._rollout_values(
-                model, p, randoms, st, obs, scenario, active, jnp.int32(2)
+                model, p, randoms, st, obs, scenario, active, jnp.int32(2), weight, sets, 3
             )
         )
         results.append(fn(states))

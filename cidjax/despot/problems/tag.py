@@ -20,10 +20,12 @@ opponent share a cell after the step. gamma = 0.95. Start: both uniform over the
 
 State: int32[3] (robot cell, opponent cell, last action; the last action is observable
 memory for the default policy). Upper bound: DESPOT's default "SP": with d the shortest-path
-distance, -(1 - gamma^d) / (1 - gamma) + 10 gamma^d. Default policy: DESPOT's "SHR"
-(smart history-based rollout): TAG right after seeing the opponent, else a random move
-that neither hits a wall nor doubles back. (DESPOT's default for this observation model is
-a mode-of-belief MDP policy, which needs the node's particle set; see docs/despot.md.)
+distance, -(1 - gamma^d) / (1 - gamma) + 10 gamma^d. Lower bound (DESPOT's default for
+Tag, "MODE-MDP", its ModeStatePolicy): a belief-level policy that gives all of a node's
+scenarios the action of the fully observable MDP's optimal policy (value iteration) at the
+set's most likely state, step after step (`Model.belief_policy`). Problem "tag-shr" uses
+DESPOT's "SHR" (smart history-based rollout) instead, per scenario: TAG right after seeing
+the opponent, else a random move that neither hits a wall nor doubles back.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cidjax.despot.base import Model, StepOutput
+from cidjax.despot.base import Model, StepOutput, mode_state_policy
 from cidjax.despot.belief import ParticleBelief
 from cidjax.despot.problems.problem import Problem
 
@@ -138,6 +140,10 @@ class _Tag:
                     word |= d << (4 + 3 * j)
                 packed[cell, last + 1] = word
         self.policy_moves = jnp.asarray(packed.reshape(-1))
+        # The fully observable MDP's optimal policy (DESPOT's ComputeOptimalPolicyUsingVI),
+        # for the mode-of-belief lower bound: index robot * nc + opponent.
+        self.mdp_value, mdp_action = mdp_value_iteration(move, opp_next, opp_prob)
+        self.mdp_action = jnp.asarray(mdp_action.reshape(-1))
 
     def step(self, s, action, random):
         u = random[0]
@@ -169,6 +175,24 @@ class _Tag:
         move = (word >> (4 + 3 * rank)) & 7
         return jnp.where(last_obs == self.num_cells, TAG, move).astype(jnp.int32)
 
+    def mode_mdp_policy(self, states, weights, sets, last_obs, num_sets):
+        """DESPOT's Tag default lower bound (MODE-MDP, a `BeliefPolicyFn`).
+
+        DESPOT's rollout (DefaultPolicy::Simulate) splits a node's particles by observation
+        at each step and gives each part the MDP action of its most likely state. Here:
+        the entries that just saw the opponent (last_obs == SAME) all have it in their cell,
+        so their mode action is TAG (tested), which ends them; the others of a set share
+        the robot cell (observed, moved by the shared actions) and so one part, whose mode
+        over the opponent's cell is the mode over (robot, opponent)."""
+        seen = last_obs == self.num_cells
+        act = self._mode_policy(states, jnp.where(seen, 0.0, weights), sets, last_obs, num_sets)
+        return jnp.where(seen, TAG, act).astype(jnp.int32)
+
+    @functools.cached_property
+    def _mode_policy(self):
+        nc = self.num_cells
+        return mode_state_policy(lambda s: s[1], nc, lambda s: self.mdp_action[s[0] * nc + s[1]])
+
     def initial_belief(self, rob: jax.Array, num_particles: int) -> ParticleBelief:
         opp = jnp.arange(num_particles, dtype=jnp.int32) % self.num_cells
         states = jnp.stack(
@@ -177,29 +201,69 @@ class _Tag:
         return ParticleBelief(states, jnp.full((num_particles,), 1.0 / num_particles, jnp.float32))
 
 
+def mdp_value_iteration(
+    move: np.ndarray, opp_next: np.ndarray, opp_prob: np.ndarray, tol: float = 1e-10
+) -> tuple[np.ndarray, np.ndarray]:
+    """Value iteration of Tag's fully observable MDP over (robot, opponent) cells.
+
+    Returns (values f64[nc, nc], actions int32[nc, nc]): the first action with the best
+    value (DESPOT's strict >). TAG in a shared cell ends the episode with +10.
+    """
+    nc = move.shape[0]
+    rob = np.arange(nc)[:, None]
+    opp = np.arange(nc)[None, :]
+    same = rob == opp
+    v = np.zeros((nc, nc))
+    for _ in range(10000):
+        # The opponent's move from (robot, opponent) before the robot's: E[v(r', o')].
+        q = np.empty((5, nc, nc))
+        for a in range(5):
+            nrob = move[:, a]  # [nc]
+            cont = (opp_prob * v[nrob[:, None, None], opp_next]).sum(-1)
+            if a == TAG:
+                q[a] = np.where(same, TAG_REWARD, -TAG_REWARD + DISCOUNT * cont)
+            else:
+                q[a] = -1.0 + DISCOUNT * cont
+        new = q.max(0)
+        delta = np.max(np.abs(new - v))
+        v = new
+        if delta < tol:
+            break
+    return v, np.argmax(q, axis=0).astype(np.int32)
+
+
 @functools.lru_cache(maxsize=1)
 def _tag_instance() -> _Tag:
     return _Tag()
 
 
+DEFAULT_POLICIES = ("mode-mdp", "shr")
+"""Tag's lower bounds: "mode-mdp" (DESPOT's default for Tag: `_Tag.mode_mdp_policy`, a
+belief-level policy) and "shr" (the per-scenario history policy `_Tag.default_policy`)."""
+
+
 @functools.lru_cache(maxsize=4)
-def tag_model() -> Model:
-    """The Tag model (cached)."""
+def tag_model(default: str = "mode-mdp") -> Model:
+    """The Tag model (cached) with the default policy `default` (one of DEFAULT_POLICIES)."""
+    if default not in DEFAULT_POLICIES:
+        raise ValueError(f"Tag default policy must be one of {DEFAULT_POLICIES}, got {default!r}")
     t = _tag_instance()
+    mode = default == "mode-mdp"
     return Model(
         num_actions=5,
         discount=DISCOUNT,
         step=t.step,
         upper_bound=t.upper_bound,
-        default_policy=t.default_policy,
+        default_policy=None if mode else t.default_policy,
+        belief_policy=t.mode_mdp_policy if mode else None,
         num_random=2,
-        name="tag",
+        name="tag" if mode else "tag-shr",
     )
 
 
 @functools.lru_cache(maxsize=4)
-def tag(max_steps: int = 90, num_particles: int = 2900) -> Problem:
-    """Tag as a benchmark problem.
+def tag(max_steps: int = 90, num_particles: int = 2900, default: str = "mode-mdp") -> Problem:
+    """Tag as a benchmark problem (`default`: the lower bound, see DEFAULT_POLICIES).
 
     The true start state draws robot and opponent cells uniformly; the belief knows the
     robot's cell (read from the true state: it is observed) and spreads `num_particles`
@@ -207,6 +271,7 @@ def tag(max_steps: int = 90, num_particles: int = 2900) -> Problem:
     ESS < 0.5 P tracks it.
     """
     t = _tag_instance()
+    model = tag_model(default)
 
     def sample_state(key):
         k1, k2 = jax.random.split(key)
@@ -218,8 +283,8 @@ def tag(max_steps: int = 90, num_particles: int = 2900) -> Problem:
         return t.initial_belief(true_state[0], num_particles)
 
     return Problem(
-        name="tag",
-        model=tag_model(),
+        name=model.name,
+        model=model,
         initial_belief=initial_belief,
         sample_state=sample_state,
         max_steps=max_steps,
