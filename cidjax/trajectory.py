@@ -88,16 +88,20 @@ def quartic(s0, s0_dot, s0_ddot, s1_dot, s1_ddot, t1) -> Quartic:
 
 
 def _poly_eval(coeffs: jax.Array, t: jax.Array):
-    """Position, first and second derivative of sum_k coeffs[..., k] t^k at t."""
+    """Position, first and second derivative of sum_k coeffs[..., k] t^k at t.
+
+    Horner's scheme: multiplications and additions only (`t ** k` costs a transcendental
+    power per term on XLA:CPU, and the CID model evaluates these polynomials for every
+    vehicle of every scenario at every step).
+    """
     n = coeffs.shape[-1]
-    powers = jnp.arange(n, dtype=jnp.float32)
-    t = t[..., None]
-    tp = t**powers
-    tp1 = t ** jnp.maximum(powers - 1.0, 0.0)
-    tp2 = t ** jnp.maximum(powers - 2.0, 0.0)
-    pos = jnp.sum(coeffs * tp, -1)
-    vel = jnp.sum(coeffs * powers * tp1, -1)
-    acc = jnp.sum(coeffs * powers * (powers - 1.0) * tp2, -1)
+    pos = coeffs[..., n - 1]
+    vel = jnp.zeros_like(pos)
+    acc = jnp.zeros_like(pos)
+    for k in range(n - 2, -1, -1):
+        acc = acc * t + 2.0 * vel
+        vel = vel * t + pos
+        pos = pos * t + coeffs[..., k]
     return pos, vel, acc
 
 

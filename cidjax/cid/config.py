@@ -38,6 +38,8 @@ class CIDConfig:
     rollout_steps: int = 6  # default-policy rollout length; the rest of the horizon is
     # valued by `leaf_value` (the leaf's lane + speed reward held for the steps left)
     leaf_tail_steps: int = 0  # steps past `depth` that leaf values and upper bounds cover
+    leaf_conflict_steps: int = 0  # steps over which a leaf checks the lane change under
+    # way for a collision (`model.lane_change_conflict`); 0 = no check
 
     # --- observation discretisation (DESPOT branching key) ---
     obs_position_resolution: float = 2.0  # m
@@ -99,13 +101,14 @@ class CIDConfig:
             "max_exo_vehicles",
         ):
             positive_int(name)
-        if (
-            isinstance(self.leaf_tail_steps, bool)
-            or not isinstance(self.leaf_tail_steps, int)
-            or self.leaf_tail_steps < 0
-        ):
+        for name in ("leaf_tail_steps", "leaf_conflict_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"CIDConfig.{name} must be an integer >= 0, got {value!r}")
+        if self.leaf_conflict_steps > self.value_steps:
             raise ValueError(
-                f"CIDConfig.leaf_tail_steps must be an integer >= 0, got {self.leaf_tail_steps!r}"
+                f"CIDConfig.leaf_conflict_steps ({self.leaf_conflict_steps}) must be at most "
+                f"depth + leaf_tail_steps ({self.value_steps})"
             )
         if not 0.0 < self.discount <= 1.0:
             raise ValueError(f"CIDConfig.discount must be in (0, 1], got {self.discount!r}")

@@ -27,6 +27,7 @@ from cidjax import road as road_lib
 from cidjax import trajectory
 from cidjax.cid.config import CIDConfig
 from cidjax.types import HISTORY_STEPS, STEP_SECONDS, Action, Style
+from cidjax.world import geometry
 from cidjax.world.ego import apply_ego_action
 
 LANE_OFFSET = jnp.array([0, 1, -1], jnp.int32)
@@ -271,9 +272,10 @@ def reward(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple[jax.A
 
     R = -100 d/d_max (d: lanes from the ego's lane to the destination lane, d_max = the
     widest lane distance, num_lanes - 1) + 20 (v - v_max)/v_max (ego speed, v_max = speed
-    limit) - 1000 max((4 - d)^2, 1) summed over exo-vehicles in collision (bounding boxes
-    overlap; d = centre distance, m). Weights and the 4 m are `CIDConfig` fields; the lane
-    term is scaled by `lane_term_factor` (1 everywhere with route_lane_factor = 1).
+    limit) - 1000 max((4 - d)^2, 1) summed over exo-vehicles in collision (oriented boxes
+    overlap, as in the world; d = centre distance, m). Weights and the 4 m are `CIDConfig`
+    fields; the lane term is scaled by `lane_term_factor` (1 everywhere with
+    route_lane_factor = 1).
 
     Returns: (f32[] reward, bool[] collided).
     """
@@ -290,13 +292,30 @@ def reward(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple[jax.A
 
 
 def collisions(params: CIDParams, state: CIDState) -> tuple[jax.Array, jax.Array]:
-    """bool[V] ego-exo bounding-box overlap (axis-aligned) and f32[V] centre distance m."""
-    dx = state.x - state.x[0]
-    dy = state.y - state.y[0]
-    hit = (jnp.abs(dx) < 0.5 * (params.length + params.length[0])) & (
-        jnp.abs(dy) < 0.5 * (params.width + params.width[0])
+    """bool[V] ego-exo overlap and f32[V] centre distance m.
+
+    The world's test (`cidjax.world.geometry.boxes_overlap`): rectangles oriented along
+    each vehicle's velocity (`velocity_heading` of its lateral and longitudinal speed).
+    Axis-aligned boxes missed the corners of a car turning into the next lane: about
+    0.4 m of lateral reach at 10 degrees, enough for CID to start a lane change beside a
+    car that the world then counted as a collision.
+    """
+    cos, sin = geometry.velocity_direction(state.lat_speed, state.speed)
+    hit = geometry.directed_boxes_overlap(
+        state.x[0],
+        state.y[0],
+        (cos[0], sin[0]),
+        params.length[0],
+        params.width[0],
+        state.x,
+        state.y,
+        (cos, sin),
+        params.length,
+        params.width,
     )
     hit = hit & params.valid
+    dx = state.x - state.x[0]
+    dy = state.y - state.y[0]
     return hit.at[0].set(False), jnp.sqrt(dx**2 + dy**2)
 
 
@@ -457,6 +476,62 @@ def lane_speed(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Arr
     return jnp.where(caught, jnp.minimum(leader.speed, v_max), v_max)
 
 
+def lane_change_conflict(
+    config: CIDConfig,
+    params: CIDParams,
+    state: CIDState,
+    ego_x: jax.Array,
+    ego_speed: jax.Array,
+) -> jax.Array:
+    """Discounted collision term (f32[] <= 0) of finishing the lane change under way.
+
+    Over the next n = `leaf_conflict_steps` steps the ego follows its lateral quintic to
+    its target lane along `ego_x`, `ego_speed` (f32[n] m, m/s: the leaf value's speed
+    profile); every exo-vehicle that is in that lane or heading for it follows its own
+    quintic at constant speed. The first step j (1..n) with a box overlap scores the
+    paper's collision term, discounted by gamma^(j-1). 0 without a lane change under way.
+    Why: a 3-step rollout ends before the ego's corner reaches the next lane (about 1.2
+    s into a 3 s change), so a lane change into the side of a car looked free and, in
+    the world, cannot be aborted before the ego crosses the lane line.
+    """
+    n = config.leaf_conflict_steps
+    road = params.road
+    t = STEP_SECONDS * jnp.arange(1, n + 1, dtype=jnp.float32)[:, None]
+    lane = road_lib.lane_index(road, state.y)
+    target = state.target_lane[0]
+    y_target = road_lib.lane_center_y(road, state.target_lane)
+    t_lat = _lateral_time(config, road.lane_width, y_target - state.y)
+    lat = trajectory.quintic(state.y, state.lat_speed, state.lat_accel, y_target, t_lat)
+    y, lat_speed, _ = trajectory.evaluate_quintic(lat, t)
+    x = state.x + state.speed * t
+    x = x.at[:, 0].set(ego_x)
+    speed = jnp.broadcast_to(state.speed, x.shape).at[:, 0].set(ego_speed)
+    cos, sin = geometry.velocity_direction(lat_speed, speed)
+    hit = geometry.directed_boxes_overlap(
+        x[:, :1],
+        y[:, :1],
+        (cos[:, :1], sin[:, :1]),
+        params.length[0],
+        params.width[0],
+        x,
+        y,
+        (cos, sin),
+        params.length,
+        params.width,
+    )
+    involved = (lane == target) | (state.target_lane == target)
+    hit = hit & (params.valid & involved).at[0].set(False)
+    distance = jnp.hypot(x - x[:, :1], y - y[:, :1])
+    penalty = jnp.sum(
+        jnp.where(hit, jnp.maximum((config.collision_distance - distance) ** 2, 1.0), 0.0), -1
+    )
+    any_hit = jnp.any(hit, -1)
+    first = jnp.argmax(any_hit)
+    under_way = lane[0] != target
+    value = -config.collision_weight * penalty[first] * config.discount ** first.astype(jnp.float32)
+    return jnp.where(under_way & any_hit[first], value, 0.0)
+
+
 def leaf_value(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Array:
     """Value (f32[]) of the horizon left after a cut rollout, plus `leaf_tail_steps`
     steps past the search depth (0 if terminal).
@@ -464,9 +539,10 @@ def leaf_value(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Arr
     The ego is taken to finish its lane change to its *target* lane and to drive there
     at `lane_speed`, reached from its current speed at `ego_a_max`; each step scores the
     lane term (with `lane_term_factor` along that path) and the speed term, discounted.
-    No collision term: the rollout already covered the near future, where collisions are
-    decided. A cheap stand-in for rolling the default policy out to the end of the route,
-    so that a pass that pays off after the search horizon is still seen.
+    The only collision term is `lane_change_conflict` (with `leaf_conflict_steps` > 0):
+    the rollout covered the near future of lane keeping. A cheap stand-in for rolling the
+    default policy out to the end of the route, so that a pass that pays off after the
+    search horizon is still seen.
     """
     road = params.road
     d = jnp.abs(state.target_lane[0] - road.dest_lane).astype(jnp.float32)
@@ -484,6 +560,9 @@ def leaf_value(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Arr
     )
     left = jnp.maximum(config.value_steps - state.depth, 0)
     total = jnp.sum(jnp.where(k < left, per_step * config.discount**k, 0.0))
+    if config.leaf_conflict_steps:
+        n = config.leaf_conflict_steps
+        total = total + lane_change_conflict(config, params, state, x_ahead[:n], speed[:n])
     return jnp.where(state.terminal, 0.0, total)
 
 

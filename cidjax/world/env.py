@@ -30,7 +30,7 @@ from cidjax.world import ego as ego_lib
 from cidjax.world.config import WorldConfig
 from cidjax.world.drivers import erratic, lateral, mobil
 from cidjax.world.drivers.idm import idm_acceleration
-from cidjax.world.geometry import pairwise_overlaps
+from cidjax.world.geometry import MAX_SLIP_HEADING, pairwise_overlaps, velocity_heading
 from cidjax.world.types import (
     DriverParams,
     EgoCommand,
@@ -43,10 +43,6 @@ from cidjax.world.types import (
     WorldState,
     lane_keep_policy,
 )
-
-MAX_SLIP_HEADING = 0.5
-"""rad: exo lateral speed is limited to tan(this) x longitudinal speed (no sideways
-sliding of slow or stopped cars)."""
 
 EGO_INTENT_THRESHOLD = 0.25
 """m: the ego's intent is a lane change while its target centre is farther than this."""
@@ -141,17 +137,6 @@ def reset(key: jax.Array, scenario: ScenarioParams, config: WorldConfig) -> Worl
         outcome=jnp.int32(Outcome.RUNNING),
         travel_time_s=f32(0.0),
     )
-
-
-def _heading(lat_speed: jax.Array, speed: jax.Array) -> jax.Array:
-    """Heading (rad) of the velocity, limited to +-MAX_SLIP_HEADING.
-
-    The ego's lateral quintic does not slow down with the longitudinal speed, so a
-    nearly stopped ego still moving sideways would otherwise turn by up to 90 degrees
-    and sweep its rectangle into cars beside it (phantom collisions).
-    """
-    raw = jnp.arctan2(lat_speed, jnp.maximum(speed, 1e-3))
-    return jnp.clip(raw, -MAX_SLIP_HEADING, MAX_SLIP_HEADING)
 
 
 def observe(state: WorldState) -> Observation:
@@ -370,7 +355,7 @@ def _substep(state: WorldState, fresh, plan: ego_lib.EgoPlan, tau, style, config
         accel=keep(accel, state.accel),
         lat_speed=keep(lat_speed, state.lat_speed),
         lat_accel=keep(lat_accel, state.lat_accel),
-        heading=keep(_heading(lat_speed, new_speed), state.heading),
+        heading=keep(velocity_heading(lat_speed, new_speed), state.heading),
         valid=still,
         lc_from_y=from_y,
         lc_to_y=to_y,

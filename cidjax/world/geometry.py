@@ -10,9 +10,35 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 TOUCH_TOLERANCE = 1.0e-4
 """m: projections must overlap by more than this to count (float32 round-off margin)."""
+
+MAX_SLIP_HEADING = 0.5
+"""rad: exo lateral speed is limited to tan(this) x longitudinal speed (no sideways
+sliding of slow or stopped cars), and headings to +-this."""
+
+
+def velocity_heading(lat_speed: jax.Array, speed: jax.Array) -> jax.Array:
+    """Heading (rad) of the velocity, limited to +-MAX_SLIP_HEADING. Broadcasts.
+
+    The ego's lateral quintic does not slow down with the longitudinal speed, so a
+    nearly stopped ego still moving sideways would otherwise turn by up to 90 degrees
+    and sweep its rectangle into cars beside it (phantom collisions).
+    """
+    raw = jnp.arctan2(lat_speed, jnp.maximum(speed, 1e-3))
+    return jnp.clip(raw, -MAX_SLIP_HEADING, MAX_SLIP_HEADING)
+
+
+def velocity_direction(lat_speed: jax.Array, speed: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(cos, sin) of `velocity_heading` without trigonometric functions. Broadcasts."""
+    slope = jnp.clip(lat_speed / jnp.maximum(speed, 1e-3), -_MAX_SLIP_SLOPE, _MAX_SLIP_SLOPE)
+    cos = jax.lax.rsqrt(1.0 + slope**2)
+    return cos, slope * cos
+
+
+_MAX_SLIP_SLOPE = float(np.tan(MAX_SLIP_HEADING))
 
 
 def boxes_overlap(
@@ -22,8 +48,37 @@ def boxes_overlap(
 
     Positions m, headings rad, sizes m. Returns bool[...].
     """
-    c1, s1 = jnp.cos(heading1), jnp.sin(heading1)
-    c2, s2 = jnp.cos(heading2), jnp.sin(heading2)
+    return directed_boxes_overlap(
+        x1,
+        y1,
+        (jnp.cos(heading1), jnp.sin(heading1)),
+        length1,
+        width1,
+        x2,
+        y2,
+        (jnp.cos(heading2), jnp.sin(heading2)),
+        length2,
+        width2,
+        tolerance,
+    )
+
+
+def directed_boxes_overlap(
+    x1,
+    y1,
+    direction1,
+    length1,
+    width1,
+    x2,
+    y2,
+    direction2,
+    length2,
+    width2,
+    tolerance=TOUCH_TOLERANCE,
+) -> jax.Array:
+    """`boxes_overlap` with each heading given as its (cos, sin) pair. Broadcasts."""
+    c1, s1 = direction1
+    c2, s2 = direction2
     dx, dy = x2 - x1, y2 - y1
     axes = ((c1, s1), (-s1, c1), (c2, s2), (-s2, c2))
     separated = jnp.zeros(jnp.broadcast_shapes(jnp.shape(dx), jnp.shape(c1), jnp.shape(c2)), bool)

@@ -114,6 +114,61 @@ def test_reward_terms_match_the_paper():
     np.testing.assert_allclose(r, 0.0, atol=1e-6)
 
 
+def test_collisions_use_oriented_boxes_like_the_world():
+    """A car turning into the next lane reaches past its axis-aligned box: the model's
+    test is the world's oriented-rectangle test."""
+    # Ego at 10 m/s with 2 m/s lateral speed (11.3 degrees), exo 3.75 m to the side and
+    # 4.3 m ahead: the axis-aligned boxes are 0.15 m apart, the turned ego's corner is in.
+    inputs = scene([(50.0, 1.5, 10.0), (54.3, 5.25, 10.0)], speed_limit=12.0)
+    params, root = _root(inputs)
+    root = root.replace(lat_speed=root.lat_speed.at[0].set(2.0), y=root.y.at[0].set(3.3))
+    hit, _ = model.collisions(params, root)
+    assert bool(hit[1])
+    assert not bool(model.collisions(params, root.replace(lat_speed=root.lat_speed * 0.0))[0][1])
+
+
+def test_lane_change_conflict_scores_the_first_overlap():
+    """The leaf check of a lane change under way: a car beside in the target lane costs
+    the paper's collision term at the first overlapping step; no change, no car, or a car
+    in the ego's own lane cost nothing."""
+    cfg = dataclasses.replace(CFG, leaf_conflict_steps=8)
+    n = cfg.leaf_conflict_steps
+    # Both at the speed limit, so that the leaf value's speed profile is this one too.
+    inputs = scene([(50.0, 1.5, 12.0), (50.0, 4.5, 12.0)], speed_limit=12.0)
+    params, root = _root(inputs)
+    ego_x = 50.0 + 12.0 * STEP_SECONDS * jnp.arange(1, n + 1, dtype=jnp.float32)
+    ego_v = jnp.full((n,), 12.0)
+    changing = root.replace(target_lane=root.target_lane.at[0].set(1))
+    value = float(model.lane_change_conflict(cfg, params, changing, ego_x, ego_v))
+    # Reference: step the same extrapolation by hand and find the first overlap.
+    y_end = 4.5
+    lat = trajectory.quintic(1.5, 0.0, 0.0, y_end, cfg.lane_change_time)
+    expected = 0.0
+    for j in range(1, n + 1):
+        y, vy, _ = trajectory.evaluate_quintic(lat, j * STEP_SECONDS)
+        state = changing.replace(
+            y=changing.y.at[0].set(y), lat_speed=changing.lat_speed.at[0].set(vy)
+        )
+        hit, d = model.collisions(params, state)
+        if bool(hit[1]):
+            expected = -1000.0 * max((4.0 - float(d[1])) ** 2, 1.0) * cfg.discount ** (j - 1)
+            break
+    assert expected < 0.0
+    np.testing.assert_allclose(value, expected, rtol=1e-4)
+    assert float(model.lane_change_conflict(cfg, params, root, ego_x, ego_v)) == 0.0
+    alone = params.replace(valid=params.valid.at[1].set(False))
+    assert float(model.lane_change_conflict(cfg, alone, changing, ego_x, ego_v)) == 0.0
+    # The same car in the ego's own lane, 30 m ahead: not part of the lane change.
+    ahead = scene([(50.0, 1.5, 12.0), (80.0, 1.5, 12.0)], speed_limit=12.0)
+    params_a, root_a = _root(ahead)
+    changing_a = root_a.replace(target_lane=root_a.target_lane.at[0].set(1))
+    assert float(model.lane_change_conflict(cfg, params_a, changing_a, ego_x, ego_v)) == 0.0
+    # The leaf value includes the term only when leaf_conflict_steps > 0.
+    with_check = float(model.leaf_value(cfg, params, changing))
+    without = float(model.leaf_value(CFG, params, changing))
+    np.testing.assert_allclose(with_check - without, value, rtol=1e-3)
+
+
 def test_route_aware_lane_term():
     """route_lane_factor scales the lane term until route_lane_distance before the goal."""
     cfg = dataclasses.replace(CFG, route_lane_factor=0.05, route_lane_distance=150.0)
@@ -244,6 +299,10 @@ def test_config_validation_and_loading():
         CIDConfig(sigma_lat=(0.1, 0.2))
     with pytest.raises(FileNotFoundError, match="not found"):
         load_config("no-such-planner")
+    with pytest.raises(ValueError, match="leaf_conflict_steps .* at most depth"):
+        CIDConfig(depth=4, leaf_conflict_steps=8)
+    with pytest.raises(ValueError, match="leaf_conflict_steps must be an integer >= 0"):
+        CIDConfig(leaf_conflict_steps=-1)
     shipped = load_config("cid")
     assert shipped.num_scenarios >= 100 and shipped.depth * STEP_SECONDS >= 5.0
 

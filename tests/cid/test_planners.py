@@ -43,6 +43,11 @@ def _situations():
     alongside = [(50.0, 1.5, 10.0), (52.0, 4.5, 10.0), (42.0, 4.5, 10.0)]
     s["lat_erratic_alongside"] = scene(alongside, styles=[N, LAT, N], lateral_swing=0.5)
     s["lat_erratic_alongside_optimistic"] = _optimistic(s["lat_erratic_alongside"])
+    # A car right beside the ego in the destination lane, 150 m before the goal: the lane
+    # term pulls left, but a lane change now drives into its side.
+    s["car_beside_in_destination_lane"] = scene(
+        [(350.0, 1.5, 11.0), (350.0, 4.5, 11.0)], dest_lane=1, num_vehicles=V
+    )
     # Only normal traffic, several layouts, believed mostly normal (inferred) vs NORMAL.
     layouts = [
         [(50.0, 1.5, 10.0), (80.0, 1.5, 8.0), (60.0, 4.5, 11.0)],
@@ -111,6 +116,13 @@ def test_keeps_lane_and_slows_next_to_a_laterally_erratic_car(decisions):
     # An optimistic view of the same car does not slow down as much.
     _, optimistic, opt_info = _get(decisions, "lat_erratic_alongside_optimistic")
     assert np.all(np.asarray(opt_info["target_speed"]) > target + 2.0)
+
+
+def test_no_lane_change_into_the_side_of_a_car(decisions):
+    # Without the leaf's lane-change check (leaf_conflict_steps: 0) CID chose LEFT here:
+    # its 3-step rollouts end before the ego's corner reaches the next lane.
+    _, command, info = _get(decisions, "car_beside_in_destination_lane")
+    assert np.all(np.asarray(command.action) == Action.LANE_KEEP), info["q_lower"]
 
 
 def test_cid_and_optimistic_agree_in_normal_traffic(decisions):

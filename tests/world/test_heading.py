@@ -7,7 +7,7 @@ import numpy as np
 from cidjax import road as rd
 from cidjax.types import Action
 from cidjax.world import EgoCommand, SpeedMode, env
-from cidjax.world.env import MAX_SLIP_HEADING
+from cidjax.world.geometry import MAX_SLIP_HEADING
 from cidjax.world.scenarios import build_scenario_params
 
 
