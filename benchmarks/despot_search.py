@@ -6,6 +6,7 @@ search at a time and for a batch of B independent searches (default 64) in one c
 the ratio of the batch's scenario-steps per second to batch 1's (target: >= 10).
 
     .venv/bin/python benchmarks/despot_search.py [--trials 20] [--batch 64] [--repeats 3] [--vmap]
+        [--cpus 1]
 """
 
 from __future__ import annotations
@@ -30,7 +31,12 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--vmap", action="store_true", help="also time the vmapped batch")
+    parser.add_argument("--cpus", type=int, default=None, help="pin to this many CPUs")
     args = parser.parse_args()
+    if args.cpus is not None:
+        from cidjax.commands.pomdp_bench import pin_cpus
+
+        print(f"CPUs: {pin_cpus(args.cpus)}")
 
     problem = get_problem(args.problem)
     model = problem.model

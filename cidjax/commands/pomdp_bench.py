@@ -43,7 +43,34 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-steps", type=int, default=90, help="episode length limit")
     parser.add_argument("--json", help="write the results to this JSON file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument(
+        "--cpus",
+        type=int,
+        default=None,
+        help="run on this many CPUs (pins the process before JAX starts; XLA:CPU then "
+        "splits its operations over that many threads; default: all allowed CPUs)",
+    )
     parser.set_defaults(func=run)
+
+
+def pin_cpus(count: int) -> list[int]:
+    """Restrict this process to the first `count` CPUs it may run on (Linux affinity).
+
+    Must run before JAX creates its CPU backend: XLA:CPU sizes its intra-op thread pool
+    (and splits loop operations into that many parallel parts) from the affinity mask
+    then. On a small, shared machine one thread avoids waiting for a busy second core
+    inside every small operation (docs/despot.md, Measured). Returns the CPUs used.
+    """
+    if count < 1:
+        raise ValueError(f"--cpus must be >= 1, got {count}")
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():
+        raise RuntimeError("pin_cpus: the JAX backend already exists; pin before using JAX")
+    allowed = sorted(os.sched_getaffinity(0))
+    cpus = allowed[:count]
+    os.sched_setaffinity(0, cpus)
+    return cpus
 
 
 def _write_json(path: str, payload: dict) -> None:
@@ -62,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--trials must be >= 1, got {args.trials}")
     if args.time_per_move is not None and args.time_per_move <= 0:
         raise ValueError(f"--time-per-move must be > 0 seconds, got {args.time_per_move}")
+    cpus = pin_cpus(args.cpus) if args.cpus is not None else sorted(os.sched_getaffinity(0))
 
     import dataclasses
 
@@ -92,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     timing = "per move" if args.batch == 1 else f"amortised per episode-move, batch {args.batch}"
     print(
         f"{args.problem}: K={args.scenarios}, {budget} per move, {args.episodes} episodes, "
-        f"seed {args.seed}"
+        f"seed {args.seed}, CPUs {cpus}"
     )
     print(f"  mean discounted return: {res.mean:.3f} +- {res.stderr:.3f} (standard error)")
     print(
@@ -129,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
                 "compile_s": res.compile_seconds,
                 "capacity_exhausted_moves": res.capacity_exhausted,
                 "moves": res.episode_moves,
+                "cpus": cpus,
                 "returns": res.returns.tolist(),
             },
         )

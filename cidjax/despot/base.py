@@ -289,9 +289,11 @@ def mode_state_policy(
     Tag does).
 
     state_index: `(state) -> int32[]` in `[0, num_indices)`, the discrete state (DESPOT's
-    StateIndexer; the mode is the index with the largest summed weight, the lowest index
-    among ties); state_action: `(state) -> int32[]`, applied to the set's first entry
-    with that index.
+    StateIndexer); state_action: `(state) -> int32[]`. The mode is chosen as DESPOT's
+    ModeStatePolicy::Action does, walking the set's entries in order and keeping the entry
+    whose index's running weight first exceeds the largest so far: the index with the
+    largest summed weight, among ties the one whose last entry comes first; that last
+    entry is the state `state_action` gets.
     """
 
     def policy(states: State, weights: Array, sets: Array, last_obs: Array, num_sets: int) -> Array:
@@ -302,16 +304,14 @@ def mode_state_policy(
         bins = num_sets * num_indices
         seg = jnp.where(member, sets * num_indices + idx, bins)
         hist = jax.ops.segment_sum(jnp.where(member, weights, 0.0), seg, bins)
-        best = jnp.argmax(hist.reshape(num_sets, num_indices), axis=1).astype(jnp.int32)
+        hist = hist.reshape(num_sets, num_indices)
+        last = jax.ops.segment_max(jnp.where(member, jnp.arange(m, dtype=jnp.int32), -1), seg, bins)
+        last = last.reshape(num_sets, num_indices)
+        top = hist == jnp.max(hist, axis=1, keepdims=True)
+        key = jnp.where(top & (last >= 0), last, m)
+        mode = jnp.clip(jnp.min(key, axis=1), 0, m - 1)  # an empty set: entry 0
+        rep = jax.tree_util.tree_map(lambda x: x[mode], states)
         own = jnp.clip(sets, 0, num_sets - 1)
-        match = member & (idx == best[own])
-        first = jax.ops.segment_min(
-            jnp.where(match, jnp.arange(m, dtype=jnp.int32), m),
-            jnp.where(match, sets, num_sets),
-            num_sets,
-        )
-        first = jnp.clip(first, 0, m - 1)  # an empty set: any entry
-        rep = jax.tree_util.tree_map(lambda x: x[first], states)
         return jax.vmap(state_action)(rep).astype(jnp.int32)[own]
 
     return policy

@@ -73,39 +73,40 @@ def test_belief_rollouts_equal_per_scenario_rollouts_of_the_same_policy():
         _same_tree(tree_s, jax.device_get(s_b.tree))
 
 
-def _reference_mode(idx, weights, sets, num_sets, num_indices):
-    best = []
-    for j in range(num_sets):
-        hist = np.zeros(num_indices)
-        for i, w, s in zip(idx, weights, sets, strict=True):
-            if s == j and w > 0:
-                hist[i] += w
-        best.append(int(np.argmax(hist)) if hist.max() > 0 else None)
-    return best
+def _despot_mode(entries, idx, weights):
+    """DESPOT's ModeStatePolicy::Action: walk the entries in order, keep the entry at which
+    its index's running weight first exceeds the largest so far."""
+    probs: dict[int, float] = {}
+    best, mode = 0.0, None
+    for i in entries:
+        probs[idx[i]] = probs.get(idx[i], 0.0) + float(weights[i])
+        if probs[idx[i]] > best:
+            best, mode = probs[idx[i]], i
+    return mode
 
 
-def test_mode_state_policy_matches_a_reference():
+def test_mode_state_policy_is_despots_mode():
     rng = np.random.default_rng(1)
-    m, num_sets, num_indices = 300, 7, 11  # weights k/8: sums exact, ties as in numpy
+    m, num_sets, num_indices = 300, 7, 11  # weights k/8: sums exact, ties as in DESPOT
     idx = rng.integers(0, num_indices, m).astype(np.int32)
     weights = np.where(rng.random(m) < 0.8, rng.integers(1, 4, m) / 8.0, 0.0).astype(np.float32)
     sets = rng.integers(-1, num_sets + 1, m).astype(np.int32)  # -1, num_sets: in no set
-    states = np.stack([idx, rng.integers(0, 1000, m)], axis=1).astype(np.int32)
-    # The action reveals which entry stood for the mode: its second component.
+    states = np.stack([idx, np.arange(m)], axis=1).astype(np.int32)
+    # The action reveals which entry was the mode: its position.
     policy = mode_state_policy(lambda s: s[0], num_indices, lambda s: s[1])
     acts = np.asarray(
         jax.jit(policy, static_argnums=4)(
             jnp.asarray(states), jnp.asarray(weights), jnp.asarray(sets), jnp.zeros(m, jnp.int32), 7
         )
     )
-    best = _reference_mode(idx, weights, sets, num_sets, num_indices)
-    for i in range(m):
-        j = sets[i]
-        if 0 <= j < num_sets and weights[i] > 0:
-            first = next(
-                e for e in range(m) if sets[e] == j and weights[e] > 0 and idx[e] == best[j]
-            )
-            assert acts[i] == states[first, 1], i
+    checked = 0
+    for j in range(num_sets):
+        entries = [i for i in range(m) if sets[i] == j and weights[i] > 0]
+        mode = _despot_mode(entries, idx, weights)
+        for i in entries:
+            assert acts[i] == mode, (j, i)
+            checked += 1
+    assert checked > 150
 
 
 def test_tag_mdp_policy():
@@ -132,17 +133,16 @@ def _all_states():
 def _despot_simulate(t, states, weights, randoms, depth, stop):
     """DESPOT's DefaultPolicy::Simulate with ModeStatePolicy(MDP): recursive, the particles
     split by observation at each step, each part takes the MDP action of its mode state
-    (index robot * 29 + opponent, the first maximum)."""
+    (index robot * 29 + opponent, DESPOT's running-maximum mode)."""
     mdp = np.asarray(t.mdp_action)
     step = jax.jit(jax.vmap(t.step))
 
     def simulate(members, d):
         if d >= stop or len(members) == 0:
             return 0.0
-        hist = np.zeros(NC * NC)
-        for i in members:
-            hist[states[i][0] * NC + states[i][1]] += weights[i]
-        action = int(mdp[int(np.argmax(hist))])
+        index = {int(i): int(states[i][0]) * NC + int(states[i][1]) for i in members}
+        mode = _despot_mode(members, index, weights)
+        action = int(mdp[index[mode]])
         # Step all K states (one compiled shape) and keep the members' results.
         out = jax.device_get(
             step(jnp.asarray(states), jnp.full((len(states),), action, jnp.int32), randoms[:, d])
@@ -185,10 +185,9 @@ def test_tag_mode_mdp_lower_bound_is_despots_observation_split_rollout():
         assert float(tree.default_value[node]) == pytest.approx(ref, rel=1e-4, abs=1e-4), node
     assert np.all(tree.lower[:n] <= tree.upper[:n] + 1e-4)
     # The root's default action is the MDP action of the root's mode state.
-    hist = np.zeros(NC * NC)
-    for i in range(k):
-        hist[int(states[i, 0]) * NC + int(states[i, 1])] += float(weights[i])
-    root_default = int(np.asarray(t.mdp_action)[int(np.argmax(hist))])
+    index = {i: int(states[i, 0]) * NC + int(states[i, 1]) for i in range(k)}
+    mode = _despot_mode(range(k), index, np.asarray(weights))
+    root_default = int(np.asarray(t.mdp_action)[index[mode]])
     assert int(s.root_action) == root_default
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -79,12 +80,24 @@ def test_cli_rejects_bad_arguments(capsys):
         main(["pomdp-bench", "--problem", "tiger", "--trials", "3", "--time-per-move", "1"])
 
 
+def test_cli_cpus_option_checks():
+    from cidjax.commands.pomdp_bench import pin_cpus
+
+    with pytest.raises(ValueError, match="--cpus must be >= 1"):
+        pin_cpus(0)
+    jnp.zeros(1).block_until_ready()  # the backend exists: pinning now would not apply
+    before = os.sched_getaffinity(0)
+    with pytest.raises(RuntimeError, match="already exists"):
+        pin_cpus(1)
+    assert os.sched_getaffinity(0) == before
+
+
 def test_unknown_problem_is_a_clear_error():
     with pytest.raises(ValueError, match="problem must be one of"):
         get_problem("rocksample-3-3")
 
 
-@pytest.mark.parametrize("name", ["tiger", "rocksample-7-8", "tag"])
+@pytest.mark.parametrize("name", ["tiger", "rocksample-7-8", "tag", "tag-shr"])
 def test_models_pass_the_boundary_checks(name):
     problem = get_problem(name)
     state = problem.sample_state(jax.random.PRNGKey(0))
