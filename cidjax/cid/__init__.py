@@ -9,6 +9,7 @@ from cidjax.cid.planners import (
     CIDPlanner,
     MaxLikelihoodPlanner,
     despot_model,
+    keep_lane_unless_better,
     planner_beliefs,
     search_params,
 )
@@ -23,6 +24,7 @@ __all__ = [
     "StepOutput",
     "config_from_dict",
     "despot_model",
+    "keep_lane_unless_better",
     "load_config",
     "planner_beliefs",
     "search_params",

@@ -40,6 +40,8 @@ class CIDConfig:
     leaf_tail_steps: int = 0  # steps past `depth` that leaf values and upper bounds cover
     leaf_conflict_steps: int = 0  # steps over which a leaf checks the lane change under
     # way for a collision (`model.lane_change_conflict`); 0 = no check
+    lane_change_margin: float = 0.0  # a lane change must beat LANE_KEEP's lower bound by
+    # this much (reward units) to be chosen; 0 = DESPOT's rule (best lower bound)
 
     # --- observation discretisation (DESPOT branching key) ---
     obs_position_resolution: float = 2.0  # m
@@ -118,6 +120,7 @@ class CIDConfig:
             raise ValueError(f"CIDConfig.style_mix must be in [0, 1), got {self.style_mix!r}")
         for name in (
             "pruning",
+            "lane_change_margin",
             "ego_d_safe_lon_erratic",
             "ego_d_safe_lat_erratic",
             "proposal_shift",

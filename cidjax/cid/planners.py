@@ -26,7 +26,7 @@ from cidjax.cid import model as cid_model
 from cidjax.cid.config import CONFIG_DIR, CIDConfig, load_config
 from cidjax.planning import PlannerInputs, check_input_shapes, register_planner
 from cidjax.road import lane_index
-from cidjax.types import NUM_ACTIONS, NUM_STYLES, Style
+from cidjax.types import NUM_ACTIONS, NUM_STYLES, Action, Style
 
 BELIEF_MODES = ("inferred", "pessimistic", "optimistic")
 """Where a CID planner's style belief comes from."""
@@ -165,9 +165,10 @@ class CIDPlanner:
             k_search = jax.random.key_data(k_search)
         out = search(k_search, despot_model(config, params), search_params(config), states, weights)
         root = jax.tree.map(lambda a: a[0], states)
-        command, target = _command(config, params, root, out.action)
+        action = keep_lane_unless_better(out.action, out.q_lower, config.lane_change_margin)
+        command, target = _command(config, params, root, action)
         info = {
-            "action": out.action,
+            "action": action,
             "q_lower": out.q_lower,
             "q_upper": out.q_upper,
             "root_lower": out.root_lower,
@@ -181,6 +182,19 @@ class CIDPlanner:
             "weight_sum": jnp.sum(weights),
         }
         return command, planner_state, info
+
+
+def keep_lane_unless_better(action: jax.Array, q_lower: jax.Array, margin: float) -> jax.Array:
+    """int32[]: the search's `action`, or LANE_KEEP when that lane change's lower bound
+    (`q_lower` f32[3]) is not at least `margin` above LANE_KEEP's.
+
+    Hysteresis against weaving: with a few trials the root bounds of the three actions
+    on an open road differ by noise (1-2 reward units), and picking the best each step
+    started and reversed lane changes every 0.25 s.
+    """
+    keep = jnp.int32(Action.LANE_KEEP)
+    better = q_lower[action] >= q_lower[keep] + margin
+    return jnp.where((action == keep) | better, action, keep).astype(jnp.int32)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -13,7 +13,13 @@ import numpy as np
 import pytest
 
 from cidjax import planning
-from cidjax.cid import CIDPlanner, MaxLikelihoodPlanner, model, planner_beliefs
+from cidjax.cid import (
+    CIDPlanner,
+    MaxLikelihoodPlanner,
+    keep_lane_unless_better,
+    model,
+    planner_beliefs,
+)
 from cidjax.cid.belief import make_params, root_state
 from cidjax.types import Action
 from cidjax.world import SpeedMode
@@ -123,6 +129,18 @@ def test_no_lane_change_into_the_side_of_a_car(decisions):
     # its 3-step rollouts end before the ego's corner reaches the next lane.
     _, command, info = _get(decisions, "car_beside_in_destination_lane")
     assert np.all(np.asarray(command.action) == Action.LANE_KEEP), info["q_lower"]
+
+
+def test_a_lane_change_must_beat_lane_keep_by_the_margin():
+    q = jnp.array([-37.4, -36.9, -37.4])  # an open road: the bounds differ by noise
+    choose = jax.jit(keep_lane_unless_better)
+    assert int(choose(jnp.int32(Action.LEFT_LANE_CHANGE), q, 2.0)) == Action.LANE_KEEP
+    assert int(choose(jnp.int32(Action.LEFT_LANE_CHANGE), q, 0.0)) == Action.LEFT_LANE_CHANGE
+    q = jnp.array([-36.6, -35.1, -34.3])
+    assert int(choose(jnp.int32(Action.RIGHT_LANE_CHANGE), q, 2.0)) == Action.RIGHT_LANE_CHANGE
+    q = jnp.array([-19.2, -14.6, -jnp.inf])  # a pass worth 4.6
+    assert int(choose(jnp.int32(Action.LEFT_LANE_CHANGE), q, 2.0)) == Action.LEFT_LANE_CHANGE
+    assert int(choose(jnp.int32(Action.LANE_KEEP), q, 2.0)) == Action.LANE_KEEP
 
 
 def test_cid_and_optimistic_agree_in_normal_traffic(decisions):
