@@ -92,6 +92,14 @@ def test_cli_cpus_option_checks():
     assert os.sched_getaffinity(0) == before
 
 
+def test_cli_lists_every_problem():
+    # pomdp_bench keeps a literal copy of the names (its --help must not import jax).
+    from cidjax.commands.pomdp_bench import PROBLEMS
+    from cidjax.despot.problems import PROBLEM_NAMES
+
+    assert PROBLEMS == PROBLEM_NAMES
+
+
 def test_unknown_problem_is_a_clear_error():
     with pytest.raises(ValueError, match="problem must be one of"):
         get_problem("rocksample-3-3")
