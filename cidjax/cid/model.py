@@ -132,6 +132,14 @@ def _lateral_time(config: CIDConfig, lane_width: jax.Array, dy: jax.Array) -> ja
     return jnp.clip(t, config.min_lateral_time, config.lane_change_time)
 
 
+def lateral_plan(config: CIDConfig, road: road_lib.Road, state: CIDState) -> trajectory.Quintic:
+    """Every vehicle's lateral quintic (fields [V]) from its lateral state to its target
+    lane centre, over `_lateral_time` of the distance left (the predictor's y motion)."""
+    y_target = road_lib.lane_center_y(road, state.target_lane)
+    t_lat = _lateral_time(config, road.lane_width, y_target - state.y)
+    return trajectory.quintic(state.y, state.lat_speed, state.lat_accel, y_target, t_lat)
+
+
 def ego_d_safe(config: CIDConfig, params: CIDParams, leader: jax.Array) -> jax.Array:
     """The ego's safe distance (m) behind vehicle `leader` (int32[], -1 = none).
 
@@ -211,10 +219,9 @@ def predict(config: CIDConfig, params: CIDParams, state: CIDState):
     a1 = trajectory.ttc_end_acceleration(v1, state.speed, t1)
     lon = trajectory.quartic(state.x, state.speed, state.accel, v1, a1, t1)
     x, speed, accel = trajectory.evaluate_quartic(lon, STEP_SECONDS)
-    y_target = road_lib.lane_center_y(road, state.target_lane)
-    t_lat = _lateral_time(config, road.lane_width, y_target - state.y)
-    lat = trajectory.quintic(state.y, state.lat_speed, state.lat_accel, y_target, t_lat)
-    y, lat_speed, lat_accel = trajectory.evaluate_quintic(lat, STEP_SECONDS)
+    y, lat_speed, lat_accel = trajectory.evaluate_quintic(
+        lateral_plan(config, road, state), STEP_SECONDS
+    )
     speed = jnp.maximum(speed, 0.0)
     # The ego: actuator limits and the speed limit, integrated like the world's ego.
     v0 = state.speed[0]
@@ -286,37 +293,46 @@ def reward(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple[jax.A
     v_max = road.speed_limit
     speed_term = config.speed_weight * (state.speed[0] - v_max) / v_max
     hit, distance = collisions(params, state)
-    penalty = jnp.maximum((config.collision_distance - distance) ** 2, 1.0)
-    collision_term = -config.collision_weight * jnp.sum(jnp.where(hit, penalty, 0.0))
+    collision_term = -config.collision_weight * collision_penalty(config, hit, distance)
     return lane_term + speed_term + collision_term, jnp.any(hit)
 
 
 def collisions(params: CIDParams, state: CIDState) -> tuple[jax.Array, jax.Array]:
-    """bool[V] ego-exo overlap and f32[V] centre distance m.
+    """bool[V] ego-exo overlap and f32[V] centre distance m (`ego_overlaps` of `state`)."""
+    return ego_overlaps(params, state.x, state.y, state.lat_speed, state.speed)
 
-    The world's test (`cidjax.world.geometry.boxes_overlap`): rectangles oriented along
-    each vehicle's velocity (`velocity_heading` of its lateral and longitudinal speed).
-    Axis-aligned boxes missed the corners of a car turning into the next lane: about
-    0.4 m of lateral reach at 10 degrees, enough for CID to start a lane change beside a
-    car that the world then counted as a collision.
+
+def ego_overlaps(params: CIDParams, x, y, lat_speed, speed) -> tuple[jax.Array, jax.Array]:
+    """Which valid exo-vehicles overlap the ego (bool[..., V]) and their centre distance
+    (f32[..., V] m), for poses and speeds f32[..., V] with the ego at index 0.
+
+    The world's test (`cidjax.world.geometry.directed_boxes_overlap`): rectangles
+    oriented along each vehicle's velocity (`velocity_direction`). Axis-aligned boxes
+    missed the corners of a car turning into the next lane: about 0.4 m of lateral reach
+    at 10 degrees, enough for CID to start a lane change beside a car that the world then
+    counted as a collision.
     """
-    cos, sin = geometry.velocity_direction(state.lat_speed, state.speed)
+    cos, sin = geometry.velocity_direction(lat_speed, speed)
     hit = geometry.directed_boxes_overlap(
-        state.x[0],
-        state.y[0],
-        (cos[0], sin[0]),
+        x[..., :1],
+        y[..., :1],
+        (cos[..., :1], sin[..., :1]),
         params.length[0],
         params.width[0],
-        state.x,
-        state.y,
+        x,
+        y,
         (cos, sin),
         params.length,
         params.width,
     )
-    hit = hit & params.valid
-    dx = state.x - state.x[0]
-    dy = state.y - state.y[0]
-    return hit.at[0].set(False), jnp.sqrt(dx**2 + dy**2)
+    hit = hit & params.valid.at[0].set(False)
+    return hit, jnp.hypot(x - x[..., :1], y - y[..., :1])
+
+
+def collision_penalty(config: CIDConfig, hit: jax.Array, distance: jax.Array) -> jax.Array:
+    """f32[...]: sum over vehicles (last axis) in collision of max((4 - d)^2, 1) (IV-B-5)."""
+    penalty = jnp.maximum((config.collision_distance - distance) ** 2, 1.0)
+    return jnp.sum(jnp.where(hit, penalty, 0.0), -1)
 
 
 def observation_key(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Array:
@@ -499,32 +515,13 @@ def lane_change_conflict(
     t = STEP_SECONDS * jnp.arange(1, n + 1, dtype=jnp.float32)[:, None]
     lane = road_lib.lane_index(road, state.y)
     target = state.target_lane[0]
-    y_target = road_lib.lane_center_y(road, state.target_lane)
-    t_lat = _lateral_time(config, road.lane_width, y_target - state.y)
-    lat = trajectory.quintic(state.y, state.lat_speed, state.lat_accel, y_target, t_lat)
-    y, lat_speed, _ = trajectory.evaluate_quintic(lat, t)
+    y, lat_speed, _ = trajectory.evaluate_quintic(lateral_plan(config, road, state), t)
     x = state.x + state.speed * t
     x = x.at[:, 0].set(ego_x)
     speed = jnp.broadcast_to(state.speed, x.shape).at[:, 0].set(ego_speed)
-    cos, sin = geometry.velocity_direction(lat_speed, speed)
-    hit = geometry.directed_boxes_overlap(
-        x[:, :1],
-        y[:, :1],
-        (cos[:, :1], sin[:, :1]),
-        params.length[0],
-        params.width[0],
-        x,
-        y,
-        (cos, sin),
-        params.length,
-        params.width,
-    )
-    involved = (lane == target) | (state.target_lane == target)
-    hit = hit & (params.valid & involved).at[0].set(False)
-    distance = jnp.hypot(x - x[:, :1], y - y[:, :1])
-    penalty = jnp.sum(
-        jnp.where(hit, jnp.maximum((config.collision_distance - distance) ** 2, 1.0), 0.0), -1
-    )
+    hit, distance = ego_overlaps(params, x, y, lat_speed, speed)
+    hit = hit & ((lane == target) | (state.target_lane == target))
+    penalty = collision_penalty(config, hit, distance)
     any_hit = jnp.any(hit, -1)
     first = jnp.argmax(any_hit)
     under_way = lane[0] != target

@@ -30,7 +30,7 @@ from cidjax.world import ego as ego_lib
 from cidjax.world.config import WorldConfig
 from cidjax.world.drivers import erratic, lateral, mobil
 from cidjax.world.drivers.idm import idm_acceleration
-from cidjax.world.geometry import MAX_SLIP_HEADING, pairwise_overlaps, velocity_heading
+from cidjax.world.geometry import MAX_SLIP_SLOPE, pairwise_overlaps, velocity_heading
 from cidjax.world.types import (
     DriverParams,
     EgoCommand,
@@ -328,7 +328,7 @@ def _substep(state: WorldState, fresh, plan: ego_lib.EgoPlan, tau, style, config
     lat_accel = lateral.track(
         y, state.lat_speed, y_ref + offset, v_ref + offset_rate, omega, max_lat
     )
-    slip = jnp.tan(MAX_SLIP_HEADING) * new_speed
+    slip = MAX_SLIP_SLOPE * new_speed
     lat_speed = jnp.clip(state.lat_speed + lat_accel * dt, -slip, slip)
     lat_accel = (lat_speed - state.lat_speed) / dt
     new_y = y + 0.5 * (state.lat_speed + lat_speed) * dt

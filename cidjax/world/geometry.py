@@ -19,6 +19,9 @@ MAX_SLIP_HEADING = 0.5
 """rad: exo lateral speed is limited to tan(this) x longitudinal speed (no sideways
 sliding of slow or stopped cars), and headings to +-this."""
 
+MAX_SLIP_SLOPE = float(np.tan(MAX_SLIP_HEADING))
+"""The largest |lateral speed / longitudinal speed|, tan(MAX_SLIP_HEADING)."""
+
 
 def velocity_heading(lat_speed: jax.Array, speed: jax.Array) -> jax.Array:
     """Heading (rad) of the velocity, limited to +-MAX_SLIP_HEADING. Broadcasts.
@@ -33,12 +36,9 @@ def velocity_heading(lat_speed: jax.Array, speed: jax.Array) -> jax.Array:
 
 def velocity_direction(lat_speed: jax.Array, speed: jax.Array) -> tuple[jax.Array, jax.Array]:
     """(cos, sin) of `velocity_heading` without trigonometric functions. Broadcasts."""
-    slope = jnp.clip(lat_speed / jnp.maximum(speed, 1e-3), -_MAX_SLIP_SLOPE, _MAX_SLIP_SLOPE)
+    slope = jnp.clip(lat_speed / jnp.maximum(speed, 1e-3), -MAX_SLIP_SLOPE, MAX_SLIP_SLOPE)
     cos = jax.lax.rsqrt(1.0 + slope**2)
     return cos, slope * cos
-
-
-_MAX_SLIP_SLOPE = float(np.tan(MAX_SLIP_HEADING))
 
 
 def boxes_overlap(
