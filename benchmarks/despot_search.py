@@ -5,13 +5,19 @@ per second (every simulated step of a scenario: expansions, rollouts, replays) f
 search at a time and for a batch of B independent searches (default 64) in one call, and
 the ratio of the batch's scenario-steps per second to batch 1's (target: >= 10).
 
+`--wide 4,16` also times ONE search with 4K and 16K scenarios. A batch of B searches does
+B times the work of one; the throughput of a single search that is B times as wide is
+what a natively batched search (every operation over [B, ...]) could reach at best on
+this hardware, so these rows tell whether the 10x target is reachable here at all.
+
     .venv/bin/python benchmarks/despot_search.py [--trials 20] [--batch 64] [--repeats 3] [--vmap]
-        [--cpus 1]
+        [--wide 4,16] [--cpus 1]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import jax
@@ -31,8 +37,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--vmap", action="store_true", help="also time the vmapped batch")
+    parser.add_argument(
+        "--wide", default="", help="comma-separated factors m: also time one search with m*K"
+    )
     parser.add_argument("--cpus", type=int, default=None, help="pin to this many CPUs")
     args = parser.parse_args()
+    wide = [int(m) for m in args.wide.split(",") if m.strip()]
+    if any(m < 2 for m in wide):
+        parser.error(f"--wide factors must be integers >= 2, got {args.wide!r}")
     if args.cpus is not None:
         from cidjax.commands.pomdp_bench import pin_cpus
 
@@ -89,6 +101,21 @@ def main() -> None:
             calls += 1
         rows.append((label, wall / calls, steps / wall, trials / wall))
 
+    wide_rows = []
+    for m in wide:
+        wide_params = dataclasses.replace(params, num_scenarios=m * k)
+        key_m, k_state, k_scen = jax.random.split(jax.random.fold_in(root, m), 3)
+        belief = problem.initial_belief(problem.sample_state(k_state))
+        st_m, w_m = sample_scenarios(k_scen, belief, m * k)
+        wide_fn = jax.jit(lambda kk, st, w, p=wide_params: search(kk, model, p, st, w))
+        _, compile_m = timed(wide_fn, key_m, st_m, w_m)
+        wall = steps = 0.0
+        for _ in range(args.repeats):
+            out, dt = timed(wide_fn, key_m, st_m, w_m)
+            wall += dt
+            steps += float(out.scenario_steps)
+        wide_rows.append((m, compile_m, wall / args.repeats, steps / wall))
+
     print(f"{args.problem}: K={k}, {args.trials} trials per search, N={args.nodes} nodes")
     print(f"compile: batch 1 {compile_1:.1f} s, batch {args.batch} (lax.map) {compile_b:.1f} s")
     if args.vmap:
@@ -101,6 +128,12 @@ def main() -> None:
     for label, _, sps, _ in rows[1:]:
         ratio = sps / rows[0][2]
         print(f"{label} / batch 1 scenario-steps per second: {ratio:.2f}x (target >= 10x)")
+    for m, compile_m, per_call, sps in wide_rows:
+        print(
+            f"one search, K={m * k} ({m}x wide): compile {compile_m:.1f} s, "
+            f"{per_call * 1e3:.1f} ms per call, {sps:.3e} scenario-steps/s = "
+            f"{sps / rows[0][2]:.2f}x batch 1 (the ceiling of a native batch of {m})"
+        )
     print(f"devices: {jax.devices()}")
 
 

@@ -207,6 +207,13 @@ class SearchParams:
     belief_policy_sets: with a `Model.belief_policy`, the rollouts of an expansion's
         children run `belief_policy_sets` children (particle sets) at a time (a loop over
         chunks of children; results do not depend on it).
+    batch_axis: the `jax.vmap` axis name a batch of searches runs under (`search_batch`
+        with vectorize=True sets it), or None for one search. With it, the searches of
+        the batch advance in lockstep: each loop of the search runs while ANY search of
+        the batch needs it (the others idle through masked, no-op iterations) and each
+        branch is chosen for the whole batch, so that vmap never turns them into selects
+        over the whole tree or into both branches. Results do not change; calling a
+        search with a batch_axis outside a vmap of that name is an "unbound axis" error.
     """
 
     num_scenarios: int = 500
@@ -219,6 +226,7 @@ class SearchParams:
     max_policy_sim_len: int = 90
     compaction_levels: int = 4
     belief_policy_sets: int = 16
+    batch_axis: str | None = None
 
     def __post_init__(self) -> None:
         for field in (
@@ -247,6 +255,12 @@ class SearchParams:
             raise ValueError(f"SearchParams.xi must be in [0, 1], got {self.xi}")
         if self.num_nodes < 2:
             raise ValueError(f"SearchParams.num_nodes must be >= 2, got {self.num_nodes}")
+        if self.batch_axis is not None and not (
+            isinstance(self.batch_axis, str) and self.batch_axis
+        ):
+            raise ValueError(
+                f"SearchParams.batch_axis must be None or a vmap axis name, got {self.batch_axis!r}"
+            )
 
 
 @struct.dataclass

@@ -29,6 +29,7 @@ How it maps onto arrays:
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -44,6 +45,8 @@ from cidjax.despot.base import Model, SearchOutput, SearchParams, State, StepOut
 from cidjax.despot.tree import Tree, empty_tree, excess_uncertainty, gap, take_state, weu
 
 _ROOT = Tree.ROOT_INDEX
+BATCH_AXIS = "search_batch"
+"""The vmap axis name `search_batch(vectorize=True)` gives a lockstep batch of searches."""
 _POLICY_KEY_SALT = 0x0D5EED
 
 
@@ -97,6 +100,33 @@ def _compact_indices(mask: jax.Array, size: int) -> tuple[jax.Array, jax.Array]:
 
 def _discount(model: Model, params: SearchParams) -> float:
     return float(model.discount if params.discount is None else params.discount)
+
+
+def _any(params: SearchParams, x: jax.Array) -> jax.Array:
+    """bool[] `x` of this search, or whether it holds for ANY search of the batch when the
+    search runs under `params.batch_axis` (then the result is the same for all)."""
+    if params.batch_axis is None:
+        return x
+    return jax.lax.pmax(x.astype(jnp.int32), params.batch_axis) > 0
+
+
+def _all(params: SearchParams, x: jax.Array) -> jax.Array:
+    """bool[] `x` of this search, or whether it holds for EVERY search of the batch."""
+    if params.batch_axis is None:
+        return x
+    return jax.lax.pmin(x.astype(jnp.int32), params.batch_axis) > 0
+
+
+def _batch_max(params: SearchParams, x: jax.Array) -> jax.Array:
+    """int32[] `x` of this search, or its maximum over the batch."""
+    if params.batch_axis is None:
+        return x
+    return jax.lax.pmax(x, params.batch_axis)
+
+
+def _keep_unless(active: jax.Array, new, old):
+    """`new` where this search is active, else `old` (a pytree select; cheap for scalars)."""
+    return jax.tree_util.tree_map(lambda n, o: jnp.where(active, n, o), new, old)
 
 
 def _policy_random(model: Model, step_random: jax.Array) -> jax.Array:
@@ -473,8 +503,9 @@ def _put2(arr: jax.Array, i: jax.Array, j: jax.Array, value) -> jax.Array:
     return jax.lax.dynamic_update_slice(arr, block, (i, j))
 
 
-def _recompute_qsum(tree: Tree, p: jax.Array, a: jax.Array, lam: float) -> Tree:
-    """Exact `reward + sum of children` of action node (p, a), after siblings changed."""
+def _recompute_qsum(tree: Tree, p: jax.Array, a: jax.Array, lam: float, active) -> Tree:
+    """Exact `reward + sum of children` of action node (p, a), after siblings changed
+    (no-op unless `active`)."""
     ids = jnp.arange(tree.capacity)
     start = tree.child_start[p, a]
     mask = (ids >= start) & (ids < start + tree.child_count[p, a])
@@ -482,13 +513,14 @@ def _recompute_qsum(tree: Tree, p: jax.Array, a: jax.Array, lam: float) -> Tree:
     sl = r + jnp.sum(jnp.where(mask, tree.lower, 0.0))
     su = r + jnp.sum(jnp.where(mask, tree.upper, 0.0))
     st = r + lam + jnp.sum(jnp.where(mask, tree.util_upper, 0.0))
+    put = lambda arr, v: arr.at[p, a].set(jnp.where(active, v, arr[p, a]))  # noqa: E731
     return tree.replace(
-        q_sum_lower=tree.q_sum_lower.at[p, a].set(sl),
-        q_sum_upper=tree.q_sum_upper.at[p, a].set(su),
-        q_sum_util=tree.q_sum_util.at[p, a].set(st),
-        q_lower=tree.q_lower.at[p, a].set(jnp.maximum(tree.q_lower[p, a], sl)),
-        q_upper=tree.q_upper.at[p, a].set(jnp.minimum(tree.q_upper[p, a], su)),
-        q_util=tree.q_util.at[p, a].set(jnp.minimum(tree.q_util[p, a], st)),
+        q_sum_lower=put(tree.q_sum_lower, sl),
+        q_sum_upper=put(tree.q_sum_upper, su),
+        q_sum_util=put(tree.q_sum_util, st),
+        q_lower=put(tree.q_lower, jnp.maximum(tree.q_lower[p, a], sl)),
+        q_upper=put(tree.q_upper, jnp.minimum(tree.q_upper[p, a], su)),
+        q_util=put(tree.q_util, jnp.minimum(tree.q_util[p, a], st)),
     )
 
 
@@ -510,17 +542,22 @@ def _find_blocker(tree: Tree, node: jax.Array, lam: float) -> jax.Array:
     return found
 
 
-def _exploit_blockers(tree: Tree, node: jax.Array, lam: float) -> Tree:
-    """DESPOT's ExploitBlockers (regularisation with lambda > 0): prune dominated subtrees."""
+def _exploit_blockers(
+    params: SearchParams, tree: Tree, node: jax.Array, lam: float, active: jax.Array
+) -> Tree:
+    """DESPOT's ExploitBlockers (regularisation with lambda > 0): prune dominated subtrees.
+
+    No-op unless `active`; in a lockstep batch the loop runs while any search climbs.
+    """
 
     def cond(c):
         _, cur, go = c
-        return go
+        return _any(params, go)
 
     def body(c):
-        tree, cur, _ = c
+        tree, cur, go = c
         blocker = _find_blocker(tree, cur, lam)
-        found = blocker >= 0
+        found = (blocker >= 0) & go
         is_root = tree.parent[cur] < 0
         own = is_root | (blocker == cur)
         ids = jnp.arange(tree.capacity)
@@ -535,14 +572,18 @@ def _exploit_blockers(tree: Tree, node: jax.Array, lam: float) -> Tree:
             upper=jnp.where(target, dv, tree.upper),
             util_upper=jnp.where(target, dv, tree.util_upper),
         )
+        recompute = found & ~is_root
         tree = jax.lax.cond(
-            found & ~is_root, lambda t: _recompute_qsum(t, p, a, lam), lambda t: t, tree
+            _any(params, recompute),
+            lambda t: _recompute_qsum(t, p, a, lam, recompute),
+            lambda t: t,
+            tree,
         )
         tree = _backup(tree, cur, found)
         up = tree.parent[cur]  # DESPOT: cur = cur->parent()->parent(), one belief level up
         return tree, jnp.maximum(up, 0), found & (up >= 0)
 
-    tree, _, _ = jax.lax.while_loop(cond, body, (tree, node, jnp.bool_(True)))
+    tree, _, _ = jax.lax.while_loop(cond, body, (tree, node, active))
     return tree
 
 
@@ -637,7 +678,7 @@ def _valid_span(valid: jax.Array, keys_u: jax.Array) -> tuple[jax.Array, jax.Arr
     return jnp.where(jnp.any(valid), lo, jnp.uint32(0)), hi
 
 
-def _group_sort(inv, act, obs, idx, a_num: int):
+def _group_sort(params: SearchParams, inv, act, obs, idx, a_num: int):
     """Sort M entries by (invalid, action, observation key), carrying the entry index.
 
     XLA:CPU sorts one int operand about 10x faster than a multi-operand lexicographic sort
@@ -668,7 +709,7 @@ def _group_sort(inv, act, obs, idx, a_num: int):
         idx_s = by_rank(None)
     else:
         lo, hi = _valid_span(valid, obs_u)
-        fits = ~jnp.any(valid) | (hi - lo < jnp.uint32(1 << obs_bits))
+        fits = _all(params, ~jnp.any(valid) | (hi - lo < jnp.uint32(1 << obs_bits)))
 
         def packed(_):
             rel = jnp.where(valid, obs_u - lo, jnp.uint32(0))
@@ -687,7 +728,7 @@ def _popcount(x: jax.Array) -> jax.Array:
     return jax.lax.population_count(x).astype(jnp.int32)
 
 
-def _group_pairs(valid: jax.Array, obs: jax.Array):
+def _group_pairs(params: SearchParams, valid: jax.Array, obs: jax.Array):
     """Children of an expansion: group the valid (action, obs) pairs, groups ordered by
     (action, observation key) as DESPOT's obs-children are.
 
@@ -702,7 +743,8 @@ def _group_pairs(valid: jax.Array, obs: jax.Array):
     m = a_num * size
     obs_u = _ordered_u32(obs)
     lo, hi = _valid_span(valid, obs_u)
-    fits = ~jnp.any(valid) | (hi - lo < jnp.uint32(OBS_BINS))
+    # Both branches give the same groups; a batch takes the sort unless all searches fit.
+    fits = _all(params, ~jnp.any(valid) | (hi - lo < jnp.uint32(OBS_BINS)))
 
     def masked(_):
         rel = jnp.where(valid, obs_u - lo, jnp.uint32(0))
@@ -747,7 +789,7 @@ def _group_pairs(valid: jax.Array, obs: jax.Array):
         act = jnp.repeat(jnp.arange(a_num, dtype=jnp.int32), size)
         inv = (~flat_valid).astype(jnp.int32)
         idx = jnp.arange(m, dtype=jnp.int32)
-        inv_s, act_s, obs_s, idx_s = _group_sort(inv, act, obs.reshape(m), idx, a_num)
+        inv_s, act_s, obs_s, idx_s = _group_sort(params, inv, act, obs.reshape(m), idx, a_num)
         valid_s = inv_s == 0
         prev_differs = jnp.concatenate(
             [jnp.ones((1,), bool), (act_s[1:] != act_s[:-1]) | (obs_s[1:] != obs_s[:-1])]
@@ -846,7 +888,7 @@ def _expand_children(
 
     # Group the (action, obs) pairs into the children: group ids in pair order.
     pair_group, g_action, g_obs, num_groups = _group_pairs(
-        valid.reshape(a_num, size), obs.reshape(a_num, size)
+        params, valid.reshape(a_num, size), obs.reshape(a_num, size)
     )
     g_weight = jax.ops.segment_sum(w_flat, pair_group, m)
     g_ub = jax.ops.segment_sum(w_flat * ub, pair_group, m)
@@ -918,8 +960,18 @@ def _belief_rollouts(
     return total, steps
 
 
-def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array, go: jax.Array):
+def _expand(
+    model: Model,
+    params: SearchParams,
+    s: SearchState,
+    node: jax.Array,
+    go: jax.Array,
+    active: jax.Array | bool = True,
+):
     """Expand belief node `node` with all its actions at once (no-op unless `go`).
+
+    The scenario cache is refreshed with `node`'s scenarios even without `go`, unless the
+    search is not `active` (an idle search of a lockstep batch keeps its state).
 
     The node's scenarios are replayed from the root, gathered into the smallest static
     lane count of `compaction_sizes` that holds them (a `lax.switch` over the sizes), and
@@ -947,7 +999,8 @@ def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array,
         ch = branches[0](*operands)
     else:
         which = jnp.sum(member_count > jnp.asarray(sizes[:-1], jnp.int32), dtype=jnp.int32)
-        ch = jax.lax.switch(which, branches, *operands)
+        # A batch takes the widest size any of its searches needs (results do not change).
+        ch = jax.lax.switch(_batch_max(params, which), branches, *operands)
     m_full = ch.g_action.shape[0]
     g_lb, roll_steps = ch.g_lb, jnp.int32(0)
     if ch.pair_state is not None:
@@ -1026,13 +1079,16 @@ def _expand(model: Model, params: SearchParams, s: SearchState, node: jax.Array,
         num_expansions=jnp.where(ok, e + 1, e),
     )
     steps = jnp.where(go, a_num * member_count + roll_steps + replay_steps, 0)
+    cache = (node.astype(jnp.int32), states, w)
+    if active is not True:
+        cache = _keep_unless(active, cache, (s.cache_node, s.cache_states, s.cache_weights))
     return s.replace(
         tree=tree,
         exhausted=s.exhausted | exhausted,
         scenario_steps=s.scenario_steps + steps,
-        cache_node=node.astype(jnp.int32),
-        cache_states=states,
-        cache_weights=w,
+        cache_node=cache[0],
+        cache_states=cache[1],
+        cache_weights=cache[2],
     )
 
 
@@ -1156,15 +1212,22 @@ def search_continue(
         max_depth=s.max_depth,
     )
     w = _walk(params, s.tree, w, s.exhausted, trial_limit)
+    batched = params.batch_axis is not None
 
-    def cond(c):
-        s, w = c
+    def busy(w):
         return (w.pending | w.ending | w.check) & ~w.done
 
+    def cond(c):
+        return _any(params, busy(c[1]))
+
     def body(c):
-        s, w = c
+        s, w0 = c
+        # In a lockstep batch (params.batch_axis) a search that is not busy idles: every
+        # tree write below is masked by `active`, its walk state is kept.
+        active = busy(w0) if batched else jnp.bool_(True)
+        w = w0
         # 1. The end of a trial: DESPOT's Backup, then walk on (a new trial from the root).
-        s = s.replace(tree=_backup(s.tree, w.backup_at, w.ending & w.in_trial))
+        s = s.replace(tree=_backup(s.tree, w.backup_at, w.ending & w.in_trial & active))
         w = w.replace(
             cur=jnp.where(w.ending, _ROOT, w.cur),
             in_trial=w.in_trial & ~w.ending,
@@ -1173,19 +1236,26 @@ def search_continue(
         w = _walk(params, s.tree, w, s.exhausted, trial_limit)
         # 2. ExploitBlockers before a visit (lambda > 0 only).
         if lam > 0:
+            check = w.check & active
             tree = jax.lax.cond(
-                w.check, lambda t: _exploit_blockers(t, w.cur, lam), lambda t: t, s.tree
+                _any(params, check),
+                lambda t: _exploit_blockers(params, t, w.cur, lam, check),
+                lambda t: t,
+                s.tree,
             )
             s = s.replace(tree=tree)
             w = w.replace(check=f, checked=w.checked | w.check)
         # 3. One expansion; a capacity stop ends the trial (backed up next iteration) and,
         # since no new trial can start, the search.
-        s = _expand(model, params, s, w.cur, w.pending)
+        s = _expand(model, params, s, w.cur, w.pending & active, active if batched else True)
         stop = s.exhausted & w.pending
         w = w.replace(
             pending=f, ending=w.ending | stop, backup_at=jnp.where(stop, w.cur, w.backup_at)
         )
-        return s, _walk(params, s.tree, w, s.exhausted, trial_limit)
+        w = _walk(params, s.tree, w, s.exhausted, trial_limit)
+        if batched:
+            w = _keep_unless(active, w, w0)
+        return s, w
 
     s, w = jax.lax.while_loop(cond, body, (s, w))
     return s.replace(
@@ -1279,19 +1349,21 @@ def search_batch(
     """B independent searches (leading batch axis on keys, states, weights, root_obs).
 
     vectorize=False runs them one after the other inside one XLA computation
-    (`jax.lax.map`); vectorize=True uses `jax.vmap`. Both give exactly the B separate
-    results. On XLA:CPU the vmapped search is much slower (its loops then select over
-    the whole loop-carried tree of every search at every iteration; see docs/despot.md),
-    so the default is the map.
+    (`jax.lax.map`); vectorize=True runs them side by side in lockstep (`jax.vmap` with
+    `params.batch_axis`, default "search_batch": every operation works on the whole
+    batch). Both give the B separate results. Which is faster depends on the hardware
+    and on how alike the searches are (docs/despot.md, "Batching").
     """
     if root_obs is None:
         root_obs = jnp.full(weights.shape[:1], -1, jnp.int32)
+    if vectorize and params.batch_axis is None:
+        params = dataclasses.replace(params, batch_axis=BATCH_AXIS)
 
     def one(k, st, w, ob):
         return search(k, model, params, st, w, ob)
 
     if vectorize:
-        return jax.vmap(one)(keys, states, weights, root_obs)
+        return jax.vmap(one, axis_name=params.batch_axis)(keys, states, weights, root_obs)
     return _map(one)(keys, states, weights, root_obs)
 
 

@@ -8,6 +8,7 @@ expanded node, and the lookup tables of RockSample and Tag.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 
 import jax
@@ -53,15 +54,35 @@ def test_group_pairs_binned_and_sorted_agree_with_a_reference(span):
         obs = rng.integers(-(2**31), 2**31, m).astype(np.int32)
     act = np.repeat(np.arange(a_num), k).astype(np.int32)
     valid = rng.random(m) < 0.7
-    fn = jax.jit(search_lib._group_pairs)
+    fn = jax.jit(functools.partial(search_lib._group_pairs, SearchParams()))
     group, g_act, g_obs, num = fn(
         jnp.asarray(valid).reshape(a_num, k), jnp.asarray(obs).reshape(a_num, k)
     )
-    groups, keys = _reference_groups(valid, act, obs)
+    _assert_groups(group, g_act, g_obs, num, _reference_groups(valid, act, obs))
+
+
+def _assert_groups(group, g_act, g_obs, num, reference):
+    groups, keys = reference
     assert np.asarray(group).tolist() == groups
     assert int(num) == len(keys)
     g_act, g_obs = np.asarray(g_act)[: len(keys)], np.asarray(g_obs)[: len(keys)]
     assert [(int(a), int(o)) for a, o in zip(g_act, g_obs, strict=True)] == keys
+
+
+def test_group_pairs_in_a_lockstep_batch_with_mixed_key_spans():
+    """A lockstep batch (batch_axis) takes the sort for all when one search's keys span
+    too many values for the bit masks; every search still gets its own groups."""
+    rng = np.random.default_rng(7)
+    a_num, k = 4, 16
+    m = a_num * k
+    act = np.repeat(np.arange(a_num), k).astype(np.int32)
+    obs = np.stack([rng.integers(0, 3, m), rng.integers(-(2**31), 2**31, m)]).astype(np.int32)
+    valid = rng.random((2, m)) < 0.7
+    params = SearchParams(batch_axis="b")
+    fn = jax.jit(jax.vmap(functools.partial(search_lib._group_pairs, params), axis_name="b"))
+    out = fn(jnp.asarray(valid).reshape(2, a_num, k), jnp.asarray(obs).reshape(2, a_num, k))
+    for i in range(2):
+        _assert_groups(*(x[i] for x in out), _reference_groups(valid[i], act, obs[i]))
 
 
 def test_compaction_sizes():

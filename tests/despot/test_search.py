@@ -15,6 +15,7 @@ from cidjax.despot import (
     node_scenarios,
     sample_scenarios,
     search,
+    search_batch,
     search_for_time,
     search_with_state,
 )
@@ -135,6 +136,73 @@ def test_batched_equals_unbatched():
         assert int(batched.num_nodes[i]) == int(single.num_nodes)
         assert float(batched.root_lower[i]) == pytest.approx(float(single.root_lower), abs=1e-5)
         assert float(batched.root_upper[i]) == pytest.approx(float(single.root_upper), abs=1e-5)
+
+
+def _lockstep_matches_separate(model, params, states, weights, keys):
+    """`search_batch(vectorize=True)` (lockstep, params.batch_axis) gives each search the
+    tree it gets alone: same nodes, same actions, bounds equal to float rounding."""
+    lockstep = dataclasses.replace(params, batch_axis="searches")
+
+    def one(k, st, w):
+        out, state = search_with_state(k, model, lockstep, st, w)
+        return out, state.tree
+
+    batched, trees = jax.jit(jax.vmap(one, axis_name="searches"))(keys, states, weights)
+    via_api = jax.jit(lambda k, st, w: search_batch(k, model, params, st, w, vectorize=True))(
+        keys, states, weights
+    )
+    np.testing.assert_array_equal(via_api.action, batched.action)
+    trees = jax.device_get(trees)
+    for i in range(keys.shape[0]):
+        pick = lambda x, i=i: x[i]  # noqa: E731
+        out, state = SEARCH(keys[i], model, params, *jax.tree.map(pick, (states, weights)))
+        assert int(batched.action[i]) == int(out.action)
+        assert int(batched.num_trials[i]) == int(out.num_trials)
+        assert int(batched.scenario_steps[i]) == int(out.scenario_steps)
+        tree = jax.device_get(state.tree)
+        n = int(tree.num_nodes)
+        assert int(trees.num_nodes[i]) == n
+        for name in ("parent", "action", "obs", "depth", "expanded", "child_count"):
+            np.testing.assert_array_equal(getattr(trees, name)[i][:n], getattr(tree, name)[:n])
+        for name in ("lower", "upper", "weight"):
+            np.testing.assert_allclose(
+                getattr(trees, name)[i][:n], getattr(tree, name)[:n], atol=1e-4
+            )
+
+
+def test_lockstep_batch_equals_separate_searches_with_pruning():
+    """Tiger with lambda > 0 (ExploitBlockers in lockstep) and scenario compaction."""
+    params = dataclasses.replace(PARAMS, pruning_constant=0.5)
+    scen = [_scenarios(s) for s in range(3)]
+    states = jnp.stack([s for s, _ in scen])
+    weights = jnp.stack([w for _, w in scen])
+    keys = jax.random.split(jax.random.PRNGKey(11), 3)
+    _lockstep_matches_separate(tiger_model(), params, states, weights, keys)
+
+
+def test_lockstep_batch_equals_separate_searches_on_rocksample():
+    """Searches that differ in depth, compaction width and grouping path (RockSample)."""
+    from cidjax.despot.problems import get_problem
+
+    problem = get_problem("rocksample-7-8")
+    k = 64
+    params = SearchParams(num_scenarios=k, max_depth=30, num_nodes=1024, num_trials=6)
+    starts = jax.random.split(jax.random.PRNGKey(3), 3)
+    scen = [
+        sample_scenarios(
+            jax.random.fold_in(key, 1), problem.initial_belief(problem.sample_state(key)), k
+        )
+        for key in starts
+    ]
+    states = jax.tree.map(lambda *x: jnp.stack(x), *[s for s, _ in scen])
+    weights = jnp.stack([w for _, w in scen])
+    keys = jax.random.split(jax.random.PRNGKey(4), 3)
+    _lockstep_matches_separate(problem.model, params, states, weights, keys)
+
+
+def test_batch_axis_is_validated():
+    with pytest.raises(ValueError, match="batch_axis"):
+        SearchParams(batch_axis="")
 
 
 def test_capacity_exhaustion_is_reported():
