@@ -1,10 +1,12 @@
 """CID decision latency at the evaluation settings (issue 5 target: median <= 0.25 s).
 
-For 2 and 6 exo-vehicles it measures, after compilation (compile time printed apart):
-one decision (`jit(planner.act)`) and a batch of 64 decisions (`jit(vmap(planner.act))`),
-median and 95th percentile wall time. In the same run it measures two baselines on the
-same inputs: `cid-despot` (the same search without importance sampling) and
-`max-likelihood` (no search), and prints CID's ratios to them and to the 0.25 s target.
+For 2 and 6 exo-vehicles it measures, after compilation: single decisions
+(`jit(planner.act)`, median, 95th percentile and mean over different scenes) and a batch
+of 64 decisions on 64 different scenes, both as a lockstep `vmap` (the evaluation's
+"vmap" batch mode) and as a `lax.map` (its "map" mode), as time per decision. In the
+same run it measures two baselines on the same inputs: `cid-despot` (the same search
+without importance sampling) and `max-likelihood` (no search), and prints CID's ratios
+to them and to the 0.25 s target.
 
     .venv/bin/python benchmarks/cid_latency.py                 # configs/planners/cid.yaml
     .venv/bin/python benchmarks/cid_latency.py --decisions 10 --batch-reps 2 --out out/lat.json
@@ -30,6 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from cidjax import planning
+from cidjax.evaluation.loop import EPISODE_AXIS, lockstep_planner
 from cidjax.planning import PlannerInputs
 from cidjax.road import make_road
 from cidjax.types import STEP_SECONDS
@@ -72,39 +75,48 @@ def _timed(fn, args_list) -> list[float]:
     return times
 
 
-def measure(planner, inputs, batch_inputs, decisions: int, batch_reps: int, seed: int) -> dict:
-    """Compile time and latency of one decision and of a batch (seconds)."""
+def measure(planner, batch_inputs, decisions: int, batch_reps: int, seed: int) -> dict:
+    """Compile time and latency of single decisions and of a batch (seconds).
+
+    Single decision i decides scene i % B of the batch's B scenes (a search's cost
+    depends on the scene: 1 to 50 expansions), so the single and batched figures cover
+    the same scenes. The batch is timed both ways the evaluation can run it: "lockstep"
+    (`vmap`, the searches in lockstep) and "map" (`lax.map`, one after another).
+    """
     single = jax.jit(planner.act)
-    batched = jax.jit(jax.vmap(planner.act, in_axes=(0, None, 0)))
+    lockstep = lockstep_planner(planner, EPISODE_AXIS)
+    batched = {
+        "lockstep": jax.jit(jax.vmap(lockstep.act, in_axes=(0, None, 0), axis_name=EPISODE_AXIS)),
+        "map": jax.jit(lambda k, st, b: jax.lax.map(lambda a: planner.act(a[0], st, a[1]), (k, b))),
+    }
     key = jax.random.key(seed)
     batch = jax.tree.leaves(batch_inputs)[0].shape[0]
+    scene = lambda i: jax.tree.map(lambda x: x[i % batch], batch_inputs)  # noqa: E731
     start = time.perf_counter()
-    single_c = single.lower(key, (), inputs).compile()
-    compile_single = time.perf_counter() - start
-    keys = jax.random.split(key, batch)
-    start = time.perf_counter()
-    batched_c = batched.lower(keys, (), batch_inputs).compile()
-    compile_batch = time.perf_counter() - start
-    jax.block_until_ready(single_c(key, (), inputs))  # warm-up
+    single_c = single.lower(key, (), scene(0)).compile()
+    figures = {"compile_single_s": time.perf_counter() - start}
+    jax.block_until_ready(single_c(key, (), scene(0)))  # warm-up
     one = _timed(
-        single_c, [(jax.random.fold_in(key, i), (), inputs) for i in range(1, decisions + 1)]
+        single_c, [(jax.random.fold_in(key, i), (), scene(i)) for i in range(1, decisions + 1)]
     )
-    many = _timed(
-        batched_c,
-        [
-            (jax.random.split(jax.random.fold_in(key, 10_000 + i), batch), (), batch_inputs)
-            for i in range(batch_reps)
-        ],
-    )
-    return {
-        "compile_single_s": compile_single,
-        "compile_batch_s": compile_batch,
-        "single_median_s": float(np.median(one)),
-        "single_p95_s": float(np.percentile(one, 95)),
-        "batch_median_s": float(np.median(many)),
-        "batch_p95_s": float(np.percentile(many, 95)),
-        "batch_per_decision_s": float(np.median(many)) / batch,
-    }
+    figures["single_median_s"] = float(np.median(one))
+    figures["single_p95_s"] = float(np.percentile(one, 95))
+    figures["single_mean_s"] = float(np.mean(one))
+    keys = jax.random.split(key, batch)
+    for mode, fn in batched.items():
+        start = time.perf_counter()
+        compiled = fn.lower(keys, (), batch_inputs).compile()
+        figures[f"compile_{mode}_s"] = time.perf_counter() - start
+        many = _timed(
+            compiled,
+            [
+                (jax.random.split(jax.random.fold_in(key, 10_000 + i), batch), (), batch_inputs)
+                for i in range(batch_reps)
+            ],
+        )
+        figures[f"{mode}_median_s"] = float(np.median(many))
+        figures[f"{mode}_per_decision_s"] = float(np.median(many)) / batch
+    return figures
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -147,27 +159,29 @@ def main(argv: list[str] | None = None) -> int:
     jobs = [(n, name) for n in args.exo for name in planners]
     for num_exo, name in tqdm(jobs, desc="planners", file=sys.stderr):
         rng = np.random.default_rng(args.seed + num_exo)
-        inputs = make_inputs(num_exo, rng)
         batch_list = [make_inputs(num_exo, rng) for _ in range(args.batch)]
         batch_inputs = jax.tree.map(lambda *xs: jnp.stack(xs), *batch_list)
         planning.validate_inputs(batch_inputs)
-        figures = measure(
-            planners[name], inputs, batch_inputs, args.decisions, args.batch_reps, args.seed
-        )
+        figures = measure(planners[name], batch_inputs, args.decisions, args.batch_reps, args.seed)
         figures["load_average"] = os.getloadavg()[0]
         results[f"{name}/exo{num_exo}"] = figures
 
     print(
         f"\n{'planner':16s} {'exo':>3s} {'compile 1':>9s} {'median 1':>9s} {'p95 1':>8s} "
-        f"{'compile 64':>10s} {'median 64':>9s} {'p95 64':>8s} {'per dec.':>8s} {'load':>5s}"
+        f"{'mean 1':>8s} {'lockstep/dec.':>13s} {'map/dec.':>9s} {'load':>5s}"
     )
     for key, f in results.items():
         name, exo = key.split("/exo")
         print(
             f"{name:16s} {exo:>3s} {f['compile_single_s']:8.1f}s {f['single_median_s']:8.3f}s "
-            f"{f['single_p95_s']:7.3f}s {f['compile_batch_s']:9.1f}s {f['batch_median_s']:8.2f}s "
-            f"{f['batch_p95_s']:7.2f}s {f['batch_per_decision_s']:7.3f}s {f['load_average']:5.1f}"
+            f"{f['single_p95_s']:7.3f}s {f['single_mean_s']:7.3f}s "
+            f"{f['lockstep_per_decision_s']:12.3f}s {f['map_per_decision_s']:8.3f}s "
+            f"{f['load_average']:5.1f}"
         )
+    print(
+        f"(a batch of {args.batch} different scenes per call; per decision = call time / "
+        f"{args.batch}; compile times in the JSON)"
+    )
     print()
     for num_exo in args.exo:
         cid = results[f"cid/exo{num_exo}"]

@@ -129,10 +129,13 @@ class CIDPlanner:
     `info`: action, q_lower/q_upper f32[3] (root action bounds), root_lower, root_upper,
     num_trials, num_nodes, num_expansions, max_depth_reached, capacity_exhausted,
     target_speed (m/s), weight_sum (root scenario weights' sum; 1 in expectation).
+    `batch_axis`: the vmap axis name when `act` runs vmapped over a batch of decisions;
+    the searches then run in lockstep (`SearchParams.batch_axis`; same decisions).
     """
 
     config: CIDConfig = CIDConfig()
     belief: str = "inferred"
+    batch_axis: str | None = None
 
     def __post_init__(self) -> None:
         if self.belief not in BELIEF_MODES:
@@ -163,7 +166,8 @@ class CIDPlanner:
         if jnp.issubdtype(k_search.dtype, jax.dtypes.prng_key):
             # The solver batches its per-(scenario, depth) keys by rank: raw uint32[2] keys.
             k_search = jax.random.key_data(k_search)
-        out = search(k_search, despot_model(config, params), search_params(config), states, weights)
+        sp = dataclasses.replace(search_params(config), batch_axis=self.batch_axis)
+        out = search(k_search, despot_model(config, params), sp, states, weights)
         root = jax.tree.map(lambda a: a[0], states)
         action = keep_lane_unless_better(out.action, out.q_lower, config.lane_change_margin)
         command, target = _command(config, params, root, action)

@@ -41,6 +41,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--xi", type=float, default=0.95, help="gap constant (DESPOT: 0.95)")
     parser.add_argument("--pruning-constant", type=float, default=0.0, help="lambda (DESPOT: 0)")
     parser.add_argument("--max-steps", type=int, default=90, help="episode length limit")
+    parser.add_argument(
+        "--rollout-levels",
+        type=int,
+        default=7,
+        help="rollout compaction widths (SearchParams.rollout_compaction_levels; results "
+        "do not change; 7 made 20-trial Tag searches 1.4x faster than 4)",
+    )
     parser.add_argument("--json", help="write the results to this JSON file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
@@ -82,7 +89,7 @@ def _write_json(path: str, payload: dict) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark; returns the exit code."""
-    for name in ("episodes", "scenarios", "batch", "depth", "nodes", "max_steps"):
+    for name in ("episodes", "scenarios", "batch", "depth", "nodes", "max_steps", "rollout_levels"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.trials is not None and args.trials < 1:
@@ -106,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
         num_nodes=args.nodes,
         num_trials=args.trials if args.trials is not None else 1,
         max_policy_sim_len=args.depth,
+        rollout_compaction_levels=args.rollout_levels,
     )
     res = run_episodes(
         problem,

@@ -204,6 +204,10 @@ class SearchParams:
         that holds them, so that its cost scales with the node's scenario count rather
         than K. 1 turns compaction off; each level compiles one more copy of the
         expansion (compile time grows with the levels, results do not change).
+    rollout_compaction_levels: widths the default-policy rollouts step through as they
+        end (M, M/2, M/4, ... lanes, M = A x the node's scenarios); None takes
+        `compaction_levels`. Long rollout tails (Tag) run cheaper with more levels;
+        each level compiles one more copy of the rollout loop (results do not change).
     belief_policy_sets: with a `Model.belief_policy`, the rollouts of an expansion's
         children run `belief_policy_sets` children (particle sets) at a time (a loop over
         chunks of children; results do not depend on it).
@@ -226,6 +230,7 @@ class SearchParams:
     max_policy_sim_len: int = 90
     compaction_levels: int = 4
     belief_policy_sets: int = 16
+    rollout_compaction_levels: int | None = None
     batch_axis: str | None = None
 
     def __post_init__(self) -> None:
@@ -240,6 +245,12 @@ class SearchParams:
             value = getattr(self, field)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"SearchParams.{field} must be an int >= 1, got {value!r}")
+        levels = self.rollout_compaction_levels
+        if levels is not None and (not isinstance(levels, int) or levels < 1):
+            raise ValueError(
+                "SearchParams.rollout_compaction_levels must be None or an int >= 1, "
+                f"got {levels!r}"
+            )
         if not isinstance(self.max_policy_sim_len, int) or self.max_policy_sim_len < 0:
             raise ValueError(
                 "SearchParams.max_policy_sim_len must be an int >= 0, "

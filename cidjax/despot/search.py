@@ -226,8 +226,8 @@ def _rollout_values(
     policy over a node's particles).
 
     The rollouts still running are compacted as they end: the loop runs at width M until
-    at most M/2 are alive, gathers those into M/2 lanes, and so on (`compaction_levels`
-    widths), so that the cost follows the number of live rollouts.
+    at most M/2 are alive, gathers those into M/2 lanes, and so on
+    (`rollout_compaction_levels` widths), so that the cost follows the live rollouts.
     """
     if model.lower_bound is not None:
         values = jax.vmap(model.lower_bound)(states)
@@ -235,7 +235,8 @@ def _rollout_values(
     gamma = _discount(model, params)
     stop = jnp.minimum(params.max_depth, start_depth + params.max_policy_sim_len)
     m = last_obs.shape[0]
-    widths = _lane_sizes(m, params.compaction_levels)
+    levels = params.rollout_compaction_levels
+    widths = _lane_sizes(m, params.compaction_levels if levels is None else levels)
 
     belief = model.belief_policy is not None
 

@@ -15,6 +15,7 @@ scene would have to assume; the style filter starts from the classifier's prior.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Any
 
@@ -198,9 +199,20 @@ def init_batch(keys, scenarios, world_config: WorldConfig, planner: Planner, cla
 
 BATCH_MODES = ("map", "vmap")
 """How `run_chunk` runs the episodes of a batch on one device: "map" (`lax.map`, one
-after another inside one computation: fastest on a CPU, where a vmapped search pays for
-every loop-carried array of every episode at each iteration) or "vmap" (all at once: for
-accelerators)."""
+after another inside one computation) or "vmap" (all at once; planners with a
+`batch_axis` field, the search planners, then search in lockstep, see
+`cidjax.despot.SearchParams.batch_axis`)."""
+
+EPISODE_AXIS = "episodes"
+"""The vmap axis name of a "vmap" batch (the search planners' `batch_axis`)."""
+
+
+def lockstep_planner(planner: Planner, axis_name: str) -> Planner:
+    """`planner` set up to run under `jax.vmap(..., axis_name=axis_name)`: a planner with
+    a `batch_axis` field (the search planners) gets it; any other is returned as is."""
+    if "batch_axis" in getattr(planner, "__dataclass_fields__", {}):
+        return dataclasses.replace(planner, batch_axis=axis_name)
+    return planner
 
 
 @functools.partial(
@@ -230,7 +242,7 @@ def run_chunk(
     if batch_mode not in BATCH_MODES:
         raise ValueError(f"batch_mode must be one of {BATCH_MODES}, got {batch_mode!r}")
 
-    def one_episode(episode_keys, state):
+    def one_episode(episode_keys, state, planner=planner):
         def body(st, k):
             st, frame = loop_step(k, st, world_config, planner, classifiers)
             return st, frame if record else None
@@ -239,7 +251,10 @@ def run_chunk(
 
     def local_batch(local_keys, local_states):
         if batch_mode == "vmap":
-            return jax.vmap(one_episode)(local_keys, local_states)
+            lockstep = functools.partial(
+                one_episode, planner=lockstep_planner(planner, EPISODE_AXIS)
+            )
+            return jax.vmap(lockstep, axis_name=EPISODE_AXIS)(local_keys, local_states)
         return jax.lax.map(lambda args: one_episode(*args), (local_keys, local_states))
 
     mesh = device_mesh()

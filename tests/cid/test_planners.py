@@ -21,6 +21,7 @@ from cidjax.cid import (
     planner_beliefs,
 )
 from cidjax.cid.belief import make_params, root_state
+from cidjax.evaluation.loop import lockstep_planner
 from cidjax.types import Action
 from cidjax.world import SpeedMode
 
@@ -89,6 +90,22 @@ def decisions():
     keys = jax.random.split(jax.random.key(0), (len(names), 2))
     command, _, info = act(keys, (), batch)
     return names, situations, command, info
+
+
+def test_lockstep_batch_gives_the_same_decisions(decisions):
+    """The evaluation's "vmap" mode runs CID's searches in lockstep (one vmap axis): each
+    situation gets the decision and root bounds it gets in the plain vmap."""
+    names, situations, command, info = decisions
+    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *situations.values())
+    planner = lockstep_planner(planning.make_planner("cid", **SMALL), "decisions")
+    assert planner.batch_axis == "decisions"
+    act = jax.jit(jax.vmap(planner.act, in_axes=(0, None, 0), axis_name="decisions"))
+    keys = jax.random.split(jax.random.key(0), (len(names), 2))[:, 0]
+    lock_command, _, lock_info = act(keys, (), batch)
+    np.testing.assert_array_equal(lock_command.action, np.asarray(command.action)[:, 0])
+    for name in ("num_trials", "num_nodes"):
+        np.testing.assert_array_equal(lock_info[name], np.asarray(info[name])[:, 0])
+    np.testing.assert_allclose(lock_info["q_lower"], np.asarray(info["q_lower"])[:, 0], atol=1e-3)
 
 
 def _get(decisions, name):

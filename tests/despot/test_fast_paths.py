@@ -93,6 +93,8 @@ def test_compaction_sizes():
     assert search_lib.compaction_sizes(SearchParams(num_scenarios=10)) == (8, 10)
     with pytest.raises(ValueError, match="compaction_levels"):
         SearchParams(compaction_levels=0)
+    with pytest.raises(ValueError, match="rollout_compaction_levels"):
+        SearchParams(rollout_compaction_levels=0)
 
 
 def _same_tree(a, b):
@@ -140,17 +142,21 @@ def test_rollout_compaction_gives_the_same_values(default):
     weight = jnp.where(active, 1.0 / m, 0.0)
     sets = jnp.arange(m, dtype=jnp.int32) % 3
     results = []
-    for levels in (1, 4):
-        p = dataclasses.replace(params, compaction_levels=levels)
+    # compaction_levels 1 and 4; rollout_compaction_levels 7 (down to 8 lanes) overrides.
+    for levels, rollout_levels in ((1, None), (4, None), (1, 7)):
+        p = dataclasses.replace(
+            params, compaction_levels=levels, rollout_compaction_levels=rollout_levels
+        )
         fn = jax.jit(
             lambda st, p=p: search_lib._rollout_values(
                 model, p, randoms, st, obs, scenario, active, jnp.int32(2), weight, sets, 3
             )
         )
         results.append(fn(states))
-    (v1, s1), (v4, s4) = results
-    assert int(s1) == int(s4) > 0
+    (v1, s1), (v4, s4), (v7, s7) = results
+    assert int(s1) == int(s4) == int(s7) > 0
     np.testing.assert_allclose(np.asarray(v4), np.asarray(v1), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(v7), np.asarray(v1), rtol=1e-5, atol=1e-5)
     assert np.all(np.asarray(v1)[~np.asarray(active)] == 0.0)
 
 
