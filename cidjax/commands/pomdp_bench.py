@@ -42,6 +42,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--pruning-constant", type=float, default=0.0, help="lambda (DESPOT: 0)")
     parser.add_argument("--max-steps", type=int, default=90, help="episode length limit")
     parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="run a batch's searches side by side (vmap in lockstep) instead of one after "
+        "another (lax.map); same results, for accelerators",
+    )
+    parser.add_argument(
         "--rollout-levels",
         type=int,
         default=7,
@@ -123,9 +129,12 @@ def run(args: argparse.Namespace) -> int:
         batch=args.batch,
         time_per_move=args.time_per_move,
         progress=not args.no_progress,
+        lockstep=args.lockstep,
     )
     budget = f"{args.trials} trials" if args.trials else f"{args.time_per_move} s"
     timing = "per move" if args.batch == 1 else f"amortised per episode-move, batch {args.batch}"
+    if args.batch > 1 and args.lockstep:
+        timing += ", lockstep"
     print(
         f"{args.problem}: K={args.scenarios}, {budget} per move, {args.episodes} episodes, "
         f"seed {args.seed}, CPUs {cpus}"
@@ -157,6 +166,8 @@ def run(args: argparse.Namespace) -> int:
                 "trials": args.trials,
                 "time_budget_per_move_s": args.time_per_move,
                 "batch": args.batch,
+                "lockstep": args.lockstep,
+                "rollout_levels": args.rollout_levels,
                 "seed": args.seed,
                 "depth": args.depth,
                 "nodes": args.nodes,

@@ -23,7 +23,7 @@ import numpy as np
 from cidjax.despot import belief as belief_lib
 from cidjax.despot.base import SearchParams, model_random
 from cidjax.despot.problems.problem import Problem
-from cidjax.despot.search import search, search_for_time
+from cidjax.despot.search import BATCH_AXIS, search, search_for_time
 
 
 @dataclasses.dataclass
@@ -63,7 +63,7 @@ class EpisodeResults:
 
 
 @functools.lru_cache(maxsize=16)
-def _episode_fns(problem: Problem, params: SearchParams):
+def _episode_fns(problem: Problem, params: SearchParams, lockstep: bool = False):
     model = problem.model
     k = params.num_scenarios
 
@@ -88,14 +88,14 @@ def _episode_fns(problem: Problem, params: SearchParams):
         return out.state, new_bel, out.reward, out.terminal
 
     v = jax.vmap
-    # The searches of a batch run one after the other (lax.map): on XLA:CPU that is much
-    # faster than vmap (docs/despot.md); the cheap parts are vmapped.
-    return (
-        jax.jit(v(start)),
-        jax.jit(v(sample)),
-        jax.jit(lambda keys, bel: jax.lax.map(lambda x: plan(*x), (keys, bel))),
-        jax.jit(v(env_step)),
-    )
+    # The searches of a batch run one after the other (lax.map; the faster on XLA:CPU,
+    # docs/despot.md) or in lockstep (vmap with params.batch_axis); the cheap parts are
+    # vmapped.
+    if lockstep:
+        batched_plan = jax.vmap(plan, axis_name=params.batch_axis)
+    else:
+        batched_plan = lambda keys, bel: jax.lax.map(lambda x: plan(*x), (keys, bel))  # noqa: E731
+    return jax.jit(v(start)), jax.jit(v(sample)), jax.jit(batched_plan), jax.jit(v(env_step))
 
 
 def run_episodes(
@@ -107,12 +107,14 @@ def run_episodes(
     time_per_move: float | None = None,
     progress: bool = True,
     chunk: int = 1,
+    lockstep: bool = False,
 ) -> EpisodeResults:
     """Run `num_episodes` full episodes, `batch` at a time; same seed -> same episodes.
 
     time_per_move: None uses the trial budget `params.num_trials` per move; a number gives
     DESPOT's wall-clock budget per move (seconds, for the whole batch's searches together),
-    spent in jitted chunks of `chunk` trials.
+    spent in jitted chunks of `chunk` trials. lockstep: the batch's searches run side by
+    side (`search_batch(vectorize=True)`) instead of one after another; same results.
     """
     if num_episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {num_episodes}")
@@ -120,7 +122,10 @@ def run_episodes(
         raise ValueError(f"batch must be >= 1, got {batch}")
     if time_per_move is not None and time_per_move <= 0:
         raise ValueError(f"time_per_move must be > 0 seconds, got {time_per_move}")
-    start_fn, sample_fn, plan_fn, env_fn = _episode_fns(problem, params)
+    if lockstep and params.batch_axis is None:
+        params = dataclasses.replace(params, batch_axis=BATCH_AXIS)
+    start_fn, sample_fn, plan_fn, env_fn = _episode_fns(problem, params, lockstep)
+    timed = dict(chunk=chunk, batched=True, lockstep=lockstep)
     gamma = float(problem.model.discount)
     root = jax.random.PRNGKey(seed)
     returns, lengths = [], []
@@ -148,9 +153,7 @@ def run_episodes(
                 jax.block_until_ready(plan_fn(keys0, bel).action)
             else:
                 st, w = sample_fn(keys0, bel)
-                search_for_time(
-                    keys0, problem.model, params, st, w, 1e-3, chunk=chunk, batched=True
-                )
+                search_for_time(keys0, problem.model, params, st, w, 1e-3, **timed)
             compile_s = time.perf_counter() - t0
             compiled = True
         for t in range(problem.max_steps):
@@ -169,14 +172,7 @@ def run_episodes(
                 t0 = time.perf_counter()
                 st, w = sample_fn(sk, bel)
                 out, _ = search_for_time(
-                    plan_keys,
-                    problem.model,
-                    params,
-                    st,
-                    w,
-                    time_per_move,
-                    chunk=chunk,
-                    batched=True,
+                    plan_keys, problem.model, params, st, w, time_per_move, **timed
                 )
                 dt = time.perf_counter() - t0
             n_alive = int(alive.sum())

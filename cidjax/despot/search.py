@@ -1369,8 +1369,11 @@ def search_batch(
 
 
 @functools.lru_cache(maxsize=32)
-def timed_search_fns(model: Model, params: SearchParams, batched: bool):
-    """Jitted (init, continue, output) for `search_for_time`, cached per (model, params)."""
+def timed_search_fns(model: Model, params: SearchParams, batched: bool, lockstep: bool = False):
+    """Jitted (init, continue, output) for `search_for_time`, cached per (model, params).
+
+    batched: a leading batch axis, searched with `lax.map`, or in lockstep (`vmap` over
+    `params.batch_axis`, which must be set) with `lockstep`."""
     init = functools.partial(search_init, model=model, params=params)
 
     def init_fn(key, states, weights, root_obs):
@@ -1382,7 +1385,11 @@ def timed_search_fns(model: Model, params: SearchParams, batched: bool):
     def out_fn(s):
         return search_output(model, s)
 
-    if batched:
+    if batched and lockstep:
+        vmap = functools.partial(jax.vmap, axis_name=params.batch_axis)
+        init_fn, out_fn = vmap(init_fn), vmap(out_fn)
+        cont_fn = vmap(cont_fn, in_axes=(0, None))
+    elif batched:
         init_fn = _map(init_fn)
         cont_fn = _map_first(cont_fn)
         out_fn = _map(out_fn)
@@ -1399,6 +1406,7 @@ def search_for_time(
     root_obs: jax.Array | int = -1,
     chunk: int = 4,
     batched: bool = False,
+    lockstep: bool = False,
 ) -> tuple[SearchOutput, float]:
     """DESPOT's timed search: trials in jitted chunks until `seconds` of wall time are spent.
 
@@ -1406,12 +1414,15 @@ def search_for_time(
     by one more chunk, stays within the budget; `params.num_trials` is ignored (the trial
     budget is the time). Returns (output, wall seconds used). With `batched=True` the inputs
     carry a leading batch axis and the budget is shared: each chunk advances every search
-    of the batch (one after the other), so the time per episode-move is seconds / B.
+    of the batch (one after the other; side by side with `lockstep`), so the time per
+    episode-move is seconds / B.
     Compile time is not counted if the functions were compiled before (call once to warm).
     """
     if seconds <= 0:
         raise ValueError(f"search_for_time: seconds must be > 0, got {seconds}")
-    init_fn, cont_fn, out_fn = timed_search_fns(model, params, batched)
+    if lockstep and params.batch_axis is None:
+        params = dataclasses.replace(params, batch_axis=BATCH_AXIS)
+    init_fn, cont_fn, out_fn = timed_search_fns(model, params, batched, batched and lockstep)
     root_obs = jnp.asarray(root_obs, jnp.int32)
     if batched and root_obs.ndim == 0:
         root_obs = jnp.full(jnp.shape(weights)[:1], root_obs)

@@ -73,6 +73,28 @@ def test_tiger_return_over_1000_episodes(tmp_path):
     assert abs(res["mean_discounted_return"] - tiger_optimal_value()) < 3.0 * res["stderr"]
 
 
+def test_lockstep_batches_give_the_same_episodes(tmp_path):
+    """`--lockstep` (the batch's searches side by side) plays the same episodes as the
+    default one-after-another batch; the timed search runs in lockstep too."""
+    results = []
+    for extra in ([], ["--lockstep"]):
+        out = tmp_path / f"tiger{len(extra)}.json"
+        argv = ["pomdp-bench", "--problem", "tiger", "--episodes", "6", "--batch", "3"]
+        argv += ["--scenarios", "32", "--trials", "8", "--depth", "12", "--nodes", "256"]
+        argv += ["--seed", "4", "--json", str(out), "--no-progress", *extra]
+        assert main(argv) == 0
+        results.append(json.loads(out.read_text()))
+    assert results[1]["lockstep"] and not results[0]["lockstep"]
+    np.testing.assert_allclose(results[1]["returns"], results[0]["returns"], atol=1e-5)
+    assert results[1]["trials_per_move"] == results[0]["trials_per_move"]
+    timed = tmp_path / "timed.json"
+    argv = ["pomdp-bench", "--problem", "tiger", "--episodes", "2", "--batch", "2"]
+    argv += ["--scenarios", "32", "--time-per-move", "0.02", "--depth", "12", "--nodes", "256"]
+    argv += ["--lockstep", "--json", str(timed), "--no-progress"]
+    assert main(argv) == 0
+    assert json.loads(timed.read_text())["trials_per_move"] >= 1
+
+
 def test_cli_rejects_bad_arguments(capsys):
     assert main(["pomdp-bench", "--problem", "tiger", "--episodes", "0", "--trials", "3"]) == 2
     assert "--episodes must be >= 1" in capsys.readouterr().err
