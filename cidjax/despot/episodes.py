@@ -23,7 +23,7 @@ import numpy as np
 from cidjax.despot import belief as belief_lib
 from cidjax.despot.base import SearchParams, model_random
 from cidjax.despot.problems.problem import Problem
-from cidjax.despot.search import BATCH_AXIS, search, search_for_time
+from cidjax.despot.search import lockstep_params, search, search_for_time
 
 
 @dataclasses.dataclass
@@ -122,8 +122,8 @@ def run_episodes(
         raise ValueError(f"batch must be >= 1, got {batch}")
     if time_per_move is not None and time_per_move <= 0:
         raise ValueError(f"time_per_move must be > 0 seconds, got {time_per_move}")
-    if lockstep and params.batch_axis is None:
-        params = dataclasses.replace(params, batch_axis=BATCH_AXIS)
+    if lockstep:
+        params = lockstep_params(params)
     start_fn, sample_fn, plan_fn, env_fn = _episode_fns(problem, params, lockstep)
     timed = dict(chunk=chunk, batched=True, lockstep=lockstep)
     gamma = float(problem.model.discount)

@@ -124,6 +124,13 @@ def _batch_max(params: SearchParams, x: jax.Array) -> jax.Array:
     return jax.lax.pmax(x, params.batch_axis)
 
 
+def lockstep_params(params: SearchParams) -> SearchParams:
+    """`params` for a lockstep batch: its `batch_axis`, or `BATCH_AXIS` when it has none."""
+    if params.batch_axis is not None:
+        return params
+    return dataclasses.replace(params, batch_axis=BATCH_AXIS)
+
+
 def _keep_unless(active: jax.Array, new, old):
     """`new` where this search is active, else `old` (a pytree select; cheap for scalars)."""
     return jax.tree_util.tree_map(lambda n, o: jnp.where(active, n, o), new, old)
@@ -1225,7 +1232,7 @@ def search_continue(
         s, w0 = c
         # In a lockstep batch (params.batch_axis) a search that is not busy idles: every
         # tree write below is masked by `active`, its walk state is kept.
-        active = busy(w0) if batched else jnp.bool_(True)
+        active = busy(w0) if batched else True
         w = w0
         # 1. The end of a trial: DESPOT's Backup, then walk on (a new trial from the root).
         s = s.replace(tree=_backup(s.tree, w.backup_at, w.ending & w.in_trial & active))
@@ -1248,7 +1255,7 @@ def search_continue(
             w = w.replace(check=f, checked=w.checked | w.check)
         # 3. One expansion; a capacity stop ends the trial (backed up next iteration) and,
         # since no new trial can start, the search.
-        s = _expand(model, params, s, w.cur, w.pending & active, active if batched else True)
+        s = _expand(model, params, s, w.cur, w.pending & active, active)
         stop = s.exhausted & w.pending
         w = w.replace(
             pending=f, ending=w.ending | stop, backup_at=jnp.where(stop, w.cur, w.backup_at)
@@ -1357,8 +1364,8 @@ def search_batch(
     """
     if root_obs is None:
         root_obs = jnp.full(weights.shape[:1], -1, jnp.int32)
-    if vectorize and params.batch_axis is None:
-        params = dataclasses.replace(params, batch_axis=BATCH_AXIS)
+    if vectorize:
+        params = lockstep_params(params)
 
     def one(k, st, w, ob):
         return search(k, model, params, st, w, ob)
@@ -1420,8 +1427,8 @@ def search_for_time(
     """
     if seconds <= 0:
         raise ValueError(f"search_for_time: seconds must be > 0, got {seconds}")
-    if lockstep and params.batch_axis is None:
-        params = dataclasses.replace(params, batch_axis=BATCH_AXIS)
+    if lockstep:
+        params = lockstep_params(params)
     init_fn, cont_fn, out_fn = timed_search_fns(model, params, batched, batched and lockstep)
     root_obs = jnp.asarray(root_obs, jnp.int32)
     if batched and root_obs.ndim == 0:
