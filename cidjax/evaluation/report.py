@@ -131,12 +131,14 @@ def write_report(
     planners: Mapping[str, Mapping[str, Any]],
     meta: Mapping[str, Any],
     planner_order: Sequence[str] | None = None,
+    title: str | None = None,
 ) -> dict[str, Path]:
-    """Write summary.json, table.md, table.csv and tradeoff.png into `out_dir`."""
+    """Write summary.json, table.md, table.csv and tradeoff.png into `out_dir` (titled
+    `title`, by default the suite and seed of `meta`)."""
     out_dir = Path(out_dir)
     order = list(planner_order) if planner_order else list(planners)
     planners = {name: planners[name] for name in order}
-    title = f"{meta.get('suite', '')} suite, seed {meta.get('seed', '')}"
+    title = title or f"{meta.get('suite', '')} suite, seed {meta.get('seed', '')}"
     paths = {
         "summary": out_dir / "summary.json",
         "table_md": out_dir / "table.md",

@@ -54,37 +54,18 @@ class EpisodeStore:
         run_path = self.out_dir / RUN_FILE
         if run_path.exists():
             previous = json.loads(run_path.read_text())
-            fixed_now = {k: v for k, v in fingerprint.items() if k not in RESUMABLE_KEYS}
-            fixed_before = {k: v for k, v in previous.items() if k not in RESUMABLE_KEYS}
-            # Per-planner settings: the planners both runs share must agree.
-            now_settings = fixed_now.pop(PLANNER_SETTINGS_KEY, {})
-            before_settings = fixed_before.pop(PLANNER_SETTINGS_KEY, {})
-            changed = sorted(
-                p
-                for p in set(now_settings) & set(before_settings)
-                if now_settings[p] != before_settings[p]
+            check_same_configuration(
+                previous, fingerprint, RESUMABLE_KEYS, f"output folder {self.out_dir}"
             )
-            if changed:
-                raise ValueError(
-                    f"output folder {self.out_dir} holds results of other settings of "
-                    f"planner(s) {', '.join(changed)}; use another --out or delete it"
-                )
-            if fixed_now != fixed_before:
-                differing = sorted(
-                    k
-                    for k in set(fixed_now) | set(fixed_before)
-                    if fixed_now.get(k) != fixed_before.get(k)
-                )
-                raise ValueError(
-                    f"output folder {self.out_dir} holds results of a different configuration "
-                    f"(differs in: {', '.join(differing)}); use another --out or delete it"
-                )
             merged = dict(previous)
             merged["episodes"] = max(previous.get("episodes", 0), fingerprint["episodes"])
             merged["planners"] = sorted(
                 set(previous.get("planners", [])) | set(fingerprint["planners"])
             )
-            merged[PLANNER_SETTINGS_KEY] = {**before_settings, **now_settings}
+            merged[PLANNER_SETTINGS_KEY] = {
+                **previous.get(PLANNER_SETTINGS_KEY, {}),
+                **fingerprint.get(PLANNER_SETTINGS_KEY, {}),
+            }
             fingerprint = merged
         elif self.episodes_path.exists():
             raise ValueError(
@@ -96,17 +77,7 @@ class EpisodeStore:
     def _load(self) -> None:
         if not self.episodes_path.exists():
             return
-        lines = self.episodes_path.read_text().splitlines()
-        for number, line in enumerate(lines, start=1):
-            if not line.strip():
-                continue
-            try:
-                record = json.loads(line)
-            except json.JSONDecodeError:
-                if number == len(lines):
-                    continue  # a line cut by an interruption: that episode is simply rerun
-                raise ValueError(f"{self.episodes_path}:{number} is not valid JSON") from None
-            self.records[(record["planner"], int(record["episode"]))] = record
+        self.records = read_episode_records(self.episodes_path)
         # Rewrite without a cut last line so that appends start on a clean line.
         atomic_write_text(
             self.episodes_path,
@@ -131,3 +102,51 @@ class EpisodeStore:
     def planner_records(self, planner: str, episodes: int) -> list[dict[str, Any]]:
         """Records of `planner` for episodes `0 .. episodes-1`, in episode order."""
         return [self.records[(planner, e)] for e in range(episodes) if (planner, e) in self.records]
+
+
+def check_same_configuration(
+    before: Mapping[str, Any], now: Mapping[str, Any], free_keys: Iterable[str], where: str
+) -> None:
+    """Raise ValueError unless two run fingerprints agree on every key outside
+    `free_keys`, and on the settings of every planner both hold (`where` names the
+    results in the message)."""
+    free = set(free_keys)
+    fixed_now = {k: v for k, v in now.items() if k not in free}
+    fixed_before = {k: v for k, v in before.items() if k not in free}
+    now_settings = fixed_now.pop(PLANNER_SETTINGS_KEY, {})
+    before_settings = fixed_before.pop(PLANNER_SETTINGS_KEY, {})
+    changed = sorted(
+        p for p in set(now_settings) & set(before_settings) if now_settings[p] != before_settings[p]
+    )
+    if changed:
+        raise ValueError(
+            f"{where} holds results of other settings of planner(s) {', '.join(changed)}; "
+            "use another --out or delete it"
+        )
+    if fixed_now != fixed_before:
+        differing = sorted(
+            k for k in set(fixed_now) | set(fixed_before) if fixed_now.get(k) != fixed_before.get(k)
+        )
+        raise ValueError(
+            f"{where} holds results of a different configuration "
+            f"(differs in: {', '.join(differing)}); use another --out or delete it"
+        )
+
+
+def read_episode_records(path: Path | str) -> dict[tuple[str, int], dict[str, Any]]:
+    """The records of an `episodes.jsonl`, keyed by `(planner, episode)`. A cut last line
+    (an interrupted write) is skipped; any other line that is not JSON is an error."""
+    path = Path(path)
+    records: dict[tuple[str, int], dict[str, Any]] = {}
+    lines = path.read_text().splitlines()
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            if number == len(lines):
+                continue  # a line cut by an interruption: that episode is simply rerun
+            raise ValueError(f"{path}:{number} is not valid JSON") from None
+        records[(record["planner"], int(record["episode"]))] = record
+    return records

@@ -1,0 +1,151 @@
+"""Pool the episodes of several evaluation runs (other seeds, other planner groups) into one
+table: how a 100-episode table is built from runs made at different times or on different
+machines.
+
+Runs pool when their configuration agrees (suite, world, classifier weights, version, and
+the settings of every planner they share); they may differ in seed, episode count and
+planners. Episodes are keyed by `(seed, episode)`. A key that two runs both hold must have
+the same outcome in both (the runs are deterministic; only the measured latency may
+differ), and every pooled planner must cover the same keys, so that all planners are
+compared on the same episodes, as in a single run.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from cidjax.evaluation.metrics import summarize_planner
+from cidjax.evaluation.report import write_report
+from cidjax.evaluation.store import (
+    EPISODES_FILE,
+    PLANNER_SETTINGS_KEY,
+    RESUMABLE_KEYS,
+    RUN_FILE,
+    check_same_configuration,
+    read_episode_records,
+)
+from cidjax.io import atomic_write_json
+
+POOL_FILE = "pool.json"
+"""Written into the pooled folder: the source runs and their seeds."""
+MEASURED_KEYS = ("decision_latency_ms", "batch_size")
+"""Record fields that are measurements or run settings, not results: they may differ
+between two runs of the same episode."""
+
+
+def _load_run(run_dir: Path) -> tuple[dict[str, Any], dict[tuple[str, int], dict[str, Any]]]:
+    run_path, episodes_path = run_dir / RUN_FILE, run_dir / EPISODES_FILE
+    if not run_path.is_file() or not episodes_path.is_file():
+        raise FileNotFoundError(
+            f"{run_dir} is not an evaluation folder: it needs {RUN_FILE} and {EPISODES_FILE} "
+            "(written by `cidjax evaluate --out`)"
+        )
+    return json.loads(run_path.read_text()), read_episode_records(episodes_path)
+
+
+def _result(record: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in record.items() if k not in MEASURED_KEYS}
+
+
+def pool_runs(
+    run_dirs: Sequence[Path | str],
+    out_dir: Path | str,
+    planners: Sequence[str] | None = None,
+) -> dict[str, Any]:
+    """Pool the runs in `run_dirs` and write summary.json, table.md, table.csv and
+    tradeoff.png (the pooled table) and pool.json (the sources) into `out_dir`.
+
+    planners: the planners to pool (default: every planner of the runs), in table order.
+    Returns the summary; it also holds each seed's own table under `per_seed`.
+    """
+    if not run_dirs:
+        raise ValueError("pool: give at least one evaluation folder")
+    dirs = [Path(d) for d in run_dirs]
+    out = Path(out_dir)
+    for d in dirs:
+        if out.resolve() == d.resolve():
+            raise ValueError(f"pool: --out {out} is one of the runs to pool; choose another folder")
+    if (out / RUN_FILE).exists():
+        raise ValueError(
+            f"pool: --out {out} holds an evaluation run ({RUN_FILE}); choose another folder"
+        )
+    runs = [(d, *_load_run(d)) for d in dirs]
+    first_dir, first, _ = runs[0]
+    free = (*RESUMABLE_KEYS, "seed")
+    for d, fingerprint, _ in runs[1:]:
+        check_same_configuration(first, fingerprint, free, f"{d} (against {first_dir})")
+    settings: dict[str, str] = {}
+    for _, fingerprint, _ in runs:
+        for name, value in fingerprint.get(PLANNER_SETTINGS_KEY, {}).items():
+            settings.setdefault(name, value)
+
+    # (planner, seed, episode) -> record; a key held twice must agree.
+    pooled: dict[tuple[str, int, int], dict[str, Any]] = {}
+    origin: dict[tuple[str, int, int], Path] = {}
+    for d, fingerprint, records in runs:
+        seed = int(fingerprint["seed"])
+        for (name, episode), record in records.items():
+            key = (name, seed, episode)
+            if key in pooled and _result(pooled[key]) != _result(record):
+                raise ValueError(
+                    f"pool: {origin[key]} and {d} disagree on {name}'s episode {episode} "
+                    f"of seed {seed}; they cannot come from the same configuration"
+                )
+            pooled.setdefault(key, record)
+            origin.setdefault(key, d)
+
+    available = sorted({name for name, _, _ in pooled})
+    chosen = list(planners) if planners else available
+    unknown = [p for p in chosen if p not in available]
+    if unknown:
+        raise ValueError(f"pool: no episodes of planner(s) {unknown}; the runs hold {available}")
+    episodes = {p: sorted((s, e) for name, s, e in pooled if name == p) for p in chosen}
+    reference = chosen[0]
+    for name in chosen[1:]:
+        if episodes[name] != episodes[reference]:
+            missing = sorted(set(episodes[reference]) - set(episodes[name]))
+            extra = sorted(set(episodes[name]) - set(episodes[reference]))
+            raise ValueError(
+                f"pool: {name} and {reference} ran different episodes ({name} lacks "
+                f"{len(missing)} (seed, episode) pairs, e.g. {missing[:3]}, and has {len(extra)} "
+                f"more, e.g. {extra[:3]}); finish the runs or pool with --planners"
+            )
+    keys = episodes[reference]
+    seeds = sorted({s for s, _ in keys})
+    summaries = {p: summarize_planner(pooled[(p, s, e)] for s, e in keys) for p in chosen}
+    per_seed = {
+        str(seed): {
+            p: summarize_planner(pooled[(p, s, e)] for s, e in keys if s == seed) for p in chosen
+        }
+        for seed in seeds
+    }
+    meta = {
+        "suite": first["suite"],
+        "seeds": seeds,
+        "episodes_per_planner": len(keys),
+        "planner_order": chosen,
+        "sources": [str(d) for d in dirs],
+    }
+    title = f"{first['suite']} suite, seeds {', '.join(map(str, seeds))}, {len(keys)} episodes"
+    out.mkdir(parents=True, exist_ok=True)
+    paths = write_report(out, summaries, {**meta, "per_seed": per_seed}, chosen, title=title)
+    atomic_write_json(
+        out / POOL_FILE,
+        {
+            **meta,
+            "runs": [
+                {"dir": str(d), "seed": f["seed"], "planners": sorted({n for n, _ in r})}
+                for d, f, r in runs
+            ],
+            PLANNER_SETTINGS_KEY: {p: settings[p] for p in chosen if p in settings},
+        },
+    )
+    return {
+        **meta,
+        "planners": summaries,
+        "per_seed": per_seed,
+        "paths": {k: str(v) for k, v in paths.items()},
+    }
