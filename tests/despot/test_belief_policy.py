@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from despot_reference import despot_mode, tag_mode_mdp_simulate
 
 from cidjax.despot import (
     Model,
@@ -73,18 +74,6 @@ def test_belief_rollouts_equal_per_scenario_rollouts_of_the_same_policy():
         _same_tree(tree_s, jax.device_get(s_b.tree))
 
 
-def _despot_mode(entries, idx, weights):
-    """DESPOT's ModeStatePolicy::Action: walk the entries in order, keep the entry at which
-    its index's running weight first exceeds the largest so far."""
-    probs: dict[int, float] = {}
-    best, mode = 0.0, None
-    for i in entries:
-        probs[idx[i]] = probs.get(idx[i], 0.0) + float(weights[i])
-        if probs[idx[i]] > best:
-            best, mode = probs[idx[i]], i
-    return mode
-
-
 def test_mode_state_policy_is_despots_mode():
     rng = np.random.default_rng(1)
     m, num_sets, num_indices = 300, 7, 11  # weights k/8: sums exact, ties as in DESPOT
@@ -102,7 +91,7 @@ def test_mode_state_policy_is_despots_mode():
     checked = 0
     for j in range(num_sets):
         entries = [i for i in range(m) if sets[i] == j and weights[i] > 0]
-        mode = _despot_mode(entries, idx, weights)
+        mode = despot_mode(entries, idx, weights)
         for i in entries:
             assert acts[i] == mode, (j, i)
             checked += 1
@@ -130,35 +119,6 @@ def _all_states():
     return jnp.asarray(np.stack([rob.ravel(), opp.ravel(), -np.ones(NC * NC)], 1), jnp.int32)
 
 
-def _despot_simulate(t, states, weights, randoms, depth, stop):
-    """DESPOT's DefaultPolicy::Simulate with ModeStatePolicy(MDP): recursive, the particles
-    split by observation at each step, each part takes the MDP action of its mode state
-    (index robot * 29 + opponent, DESPOT's running-maximum mode)."""
-    mdp = np.asarray(t.mdp_action)
-    step = jax.jit(jax.vmap(t.step))
-
-    def simulate(members, d):
-        if d >= stop or len(members) == 0:
-            return 0.0
-        index = {int(i): int(states[i][0]) * NC + int(states[i][1]) for i in members}
-        mode = _despot_mode(members, index, weights)
-        action = int(mdp[index[mode]])
-        # Step all K states (one compiled shape) and keep the members' results.
-        out = jax.device_get(
-            step(jnp.asarray(states), jnp.full((len(states),), action, jnp.int32), randoms[:, d])
-        )
-        value = float(np.sum(np.asarray(out.reward, np.float64)[members] * weights[members]))
-        parts: dict[int, list[int]] = {}
-        for i in members:
-            states[i] = np.asarray(out.state[i])
-            if not bool(out.terminal[i]):
-                parts.setdefault(int(out.obs[i]), []).append(i)
-        return value + DISCOUNT * sum(simulate(np.asarray(p), d + 1) for p in parts.values())
-
-    members = np.flatnonzero(weights > 0)
-    return simulate(members, depth)
-
-
 def test_tag_mode_mdp_lower_bound_is_despots_observation_split_rollout():
     # The solver's set rollouts (one set per node, TAG for the part that saw the opponent)
     # give exactly DESPOT's recursive rollout: the value of a policy of the history.
@@ -181,12 +141,12 @@ def test_tag_mode_mdp_lower_bound_is_despots_observation_split_rollout():
         st, w = np.asarray(st).copy(), np.asarray(w, np.float64)
         depth = int(tree.depth[node])
         stop = min(params.max_depth, depth + params.max_policy_sim_len)
-        ref = DISCOUNT**depth * _despot_simulate(t, st, w, randoms, depth, stop)
+        ref = DISCOUNT**depth * tag_mode_mdp_simulate(t, st, w, randoms, depth, stop)
         assert float(tree.default_value[node]) == pytest.approx(ref, rel=1e-4, abs=1e-4), node
     assert np.all(tree.lower[:n] <= tree.upper[:n] + 1e-4)
     # The root's default action is the MDP action of the root's mode state.
     index = {i: int(states[i, 0]) * NC + int(states[i, 1]) for i in range(k)}
-    mode = _despot_mode(range(k), index, np.asarray(weights))
+    mode = despot_mode(range(k), index, np.asarray(weights))
     root_default = int(np.asarray(t.mdp_action)[index[mode]])
     assert int(s.root_action) == root_default
 
