@@ -19,6 +19,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("runs", nargs="+", help="folders written by `cidjax evaluate --out`")
     parser.add_argument("--out", required=True, help="folder for the pooled table")
     parser.add_argument("--planners", help="comma-separated planners to pool (default: all)")
+    parser.add_argument(
+        "--paired-with",
+        metavar="PLANNER",
+        help="also compare PLANNER's travel time with each other planner's on the episodes "
+        "both finished successfully",
+    )
     parser.set_defaults(func=run)
 
 
@@ -27,9 +33,21 @@ def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.report import markdown_table
 
     planners = [p.strip() for p in args.planners.split(",") if p.strip()] if args.planners else None
-    summary = pool_runs(args.runs, args.out, planners)
+    summary = pool_runs(args.runs, args.out, planners, args.paired_with)
     seeds = ", ".join(map(str, summary["seeds"]))
     title = f"{summary['suite']} suite, seeds {seeds}, {summary['episodes_per_planner']} episodes"
     print(markdown_table(summary["planners"], title))
+    if "paired" in summary:
+        ref = summary["paired_with"]
+        print(f"travel time on the episodes both finished ({ref} / planner):")
+        for name, p in summary["paired"].items():
+            if p["episodes"]:
+                own, theirs = p[f"{ref}_travel_time_mean_s"], p["travel_time_mean_s"]
+                print(
+                    f"  {name}: {p['episodes']} episodes, {ref} {own:.1f} s, "
+                    f"{name} {theirs:.1f} s, ratio {p['ratio']:.2f}"
+                )
+            else:
+                print(f"  {name}: no episode both finished")
     print(f"pooled table in {args.out}/ (summary.json, table.md, table.csv, tradeoff.png)")
     return 0

@@ -50,15 +50,50 @@ def _result(record: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in record.items() if k not in MEASURED_KEYS}
 
 
+def paired_travel_times(
+    records: dict[tuple[str, int, int], dict[str, Any]],
+    keys: Sequence[tuple[int, int]],
+    planners: Sequence[str],
+    reference: str,
+) -> dict[str, dict[str, Any]]:
+    """Travel times on the episodes that both `reference` and each other planner finished
+    successfully: the table's means are over each planner's own successes, so a planner
+    that crashes in the hard episodes drops them from its mean; this compares like with
+    like. Per planner: `episodes` (both succeeded), both means (s) and `ratio`
+    (reference / planner)."""
+    paired = {}
+    for name in planners:
+        if name == reference:
+            continue
+        both = [
+            (records[(reference, s, e)]["travel_time_s"], records[(name, s, e)]["travel_time_s"])
+            for s, e in keys
+            if records[(reference, s, e)]["outcome"] == "success"
+            and records[(name, s, e)]["outcome"] == "success"
+        ]
+        ref_mean = sum(r for r, _ in both) / len(both) if both else None
+        own_mean = sum(o for _, o in both) / len(both) if both else None
+        paired[name] = {
+            "episodes": len(both),
+            f"{reference}_travel_time_mean_s": ref_mean,
+            "travel_time_mean_s": own_mean,
+            "ratio": ref_mean / own_mean if both else None,
+        }
+    return paired
+
+
 def pool_runs(
     run_dirs: Sequence[Path | str],
     out_dir: Path | str,
     planners: Sequence[str] | None = None,
+    paired_with: str | None = None,
 ) -> dict[str, Any]:
     """Pool the runs in `run_dirs` and write summary.json, table.md, table.csv and
     tradeoff.png (the pooled table) and pool.json (the sources) into `out_dir`.
 
     planners: the planners to pool (default: every planner of the runs), in table order.
+    paired_with: a pooled planner; the summary then also compares its travel time with
+    every other planner's on the episodes both finished (`paired_travel_times`).
     Returns the summary; it also holds each seed's own table under `per_seed`.
     """
     if not run_dirs:
@@ -114,6 +149,8 @@ def pool_runs(
                 f"more, e.g. {extra[:3]}); finish the runs or pool with --planners"
             )
     keys = episodes[reference]
+    if paired_with is not None and paired_with not in chosen:
+        raise ValueError(f"pool: --paired-with {paired_with!r} is not pooled; pooled: {chosen}")
     seeds = sorted({s for s, _ in keys})
     summaries = {p: summarize_planner(pooled[(p, s, e)] for s, e in keys) for p in chosen}
     per_seed = {
@@ -129,6 +166,9 @@ def pool_runs(
         "planner_order": chosen,
         "sources": [str(d) for d in dirs],
     }
+    if paired_with is not None:
+        meta["paired_with"] = paired_with
+        meta["paired"] = paired_travel_times(pooled, keys, chosen, paired_with)
     title = f"{first['suite']} suite, seeds {', '.join(map(str, seeds))}, {len(keys)} episodes"
     out.mkdir(parents=True, exist_ok=True)
     paths = write_report(out, summaries, {**meta, "per_seed": per_seed}, chosen, title=title)

@@ -111,3 +111,17 @@ def test_pool_command(runs, capsys):
     assert "| b | 4 |" in out and "| a |" not in out
     assert main(["pool", str(dirs[0]), "--out", str(dirs[0])]) == 2
     assert "is one of the runs" in capsys.readouterr().err
+
+
+def test_paired_travel_times_use_the_episodes_both_finished(runs):
+    root, dirs = runs
+    summary = pool_runs(dirs, root / "paired", paired_with="a")
+    # Both succeed in (seed 0, episode 0): a 50 s, b 55 s; (1, 1): a 61 s, b 66 s.
+    b = summary["paired"]["b"]
+    assert b["episodes"] == 2
+    assert b["a_travel_time_mean_s"] == pytest.approx(55.5)
+    assert b["travel_time_mean_s"] == pytest.approx(60.5)
+    assert b["ratio"] == pytest.approx(55.5 / 60.5)
+    assert "a" not in summary["paired"]
+    with pytest.raises(ValueError, match="--paired-with 'c' is not pooled"):
+        pool_runs(dirs, root / "x", paired_with="c")
