@@ -46,6 +46,18 @@ def _load_run(run_dir: Path) -> tuple[dict[str, Any], dict[tuple[str, int], dict
     return json.loads(run_path.read_text()), read_episode_records(episodes_path)
 
 
+def _restricted(
+    fingerprint: dict[str, Any], records: dict[tuple[str, int], dict[str, Any]], keep: set[str]
+) -> tuple[dict[str, Any], dict[tuple[str, int], dict[str, Any]]]:
+    """A run's fingerprint and records with only the planners in `keep`."""
+    settings = fingerprint.get(PLANNER_SETTINGS_KEY, {})
+    fingerprint = {
+        **fingerprint,
+        PLANNER_SETTINGS_KEY: {p: settings[p] for p in settings if p in keep},
+    }
+    return fingerprint, {key: r for key, r in records.items() if key[0] in keep}
+
+
 def _result(record: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in record.items() if k not in MEASURED_KEYS}
 
@@ -108,12 +120,16 @@ def pool_runs(
             f"pool: --out {out} holds an evaluation run ({RUN_FILE}); choose another folder"
         )
     runs = [(d, *_load_run(d)) for d in dirs]
+    if planners:  # only the pooled planners' settings and episodes matter
+        runs = [(d, *_restricted(f, records, set(planners))) for d, f, records in runs]
     first_dir, first, _ = runs[0]
     free = (*RESUMABLE_KEYS, "seed")
+    # Each run against all before it: the fixed keys of the first, every planner's
+    # settings from whichever run had it first.
+    settings: dict[str, str] = dict(first.get(PLANNER_SETTINGS_KEY, {}))
     for d, fingerprint, _ in runs[1:]:
-        check_same_configuration(first, fingerprint, free, f"{d} (against {first_dir})")
-    settings: dict[str, str] = {}
-    for _, fingerprint, _ in runs:
+        before = {**first, PLANNER_SETTINGS_KEY: settings}
+        check_same_configuration(before, fingerprint, free, f"{d} (against the runs before it)")
         for name, value in fingerprint.get(PLANNER_SETTINGS_KEY, {}).items():
             settings.setdefault(name, value)
 

@@ -125,3 +125,14 @@ def test_paired_travel_times_use_the_episodes_both_finished(runs):
     assert "a" not in summary["paired"]
     with pytest.raises(ValueError, match="--paired-with 'c' is not pooled"):
         pool_runs(dirs, root / "x", paired_with="c")
+
+
+def test_pooling_some_planners_ignores_the_others_settings(runs, tmp_path):
+    root, dirs = runs
+    # b's settings changed in a later run: a alone still pools across both.
+    later = _run(tmp_path / "later", 2, ["a", "b"], {"a": ["success"], "b": ["success"]},
+                 {"a": "A(k=1)", "b": "B(new=True)"})  # fmt: skip
+    with pytest.raises(ValueError, match="other settings of planner\\(s\\) b"):
+        pool_runs([dirs[0], dirs[2], later], root / "x")
+    summary = pool_runs([dirs[0], dirs[2], later], root / "a-only", planners=["a"])
+    assert summary["seeds"] == [0, 1, 2] and summary["planners"]["a"]["episodes"] == 5
