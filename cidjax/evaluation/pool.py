@@ -129,7 +129,8 @@ def pool_runs(
     settings: dict[str, str] = dict(first.get(PLANNER_SETTINGS_KEY, {}))
     for d, fingerprint, _ in runs[1:]:
         before = {**first, PLANNER_SETTINGS_KEY: settings}
-        check_same_configuration(before, fingerprint, free, f"{d} (against the runs before it)")
+        where = f"{d} (against the runs before it)"
+        check_same_configuration(before, fingerprint, free, where, "pool runs of one configuration")
         for name, value in fingerprint.get(PLANNER_SETTINGS_KEY, {}).items():
             settings.setdefault(name, value)
 

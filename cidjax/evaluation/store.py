@@ -105,11 +105,15 @@ class EpisodeStore:
 
 
 def check_same_configuration(
-    before: Mapping[str, Any], now: Mapping[str, Any], free_keys: Iterable[str], where: str
+    before: Mapping[str, Any],
+    now: Mapping[str, Any],
+    free_keys: Iterable[str],
+    where: str,
+    hint: str = "use another --out or delete it",
 ) -> None:
     """Raise ValueError unless two run fingerprints agree on every key outside
     `free_keys`, and on the settings of every planner both hold (`where` names the
-    results in the message)."""
+    results in the message, `hint` ends it)."""
     free = set(free_keys)
     fixed_now = {k: v for k, v in now.items() if k not in free}
     fixed_before = {k: v for k, v in before.items() if k not in free}
@@ -120,8 +124,7 @@ def check_same_configuration(
     )
     if changed:
         raise ValueError(
-            f"{where} holds results of other settings of planner(s) {', '.join(changed)}; "
-            "use another --out or delete it"
+            f"{where} holds results of other settings of planner(s) {', '.join(changed)}; {hint}"
         )
     if fixed_now != fixed_before:
         differing = sorted(
@@ -129,7 +132,7 @@ def check_same_configuration(
         )
         raise ValueError(
             f"{where} holds results of a different configuration "
-            f"(differs in: {', '.join(differing)}); use another --out or delete it"
+            f"(differs in: {', '.join(differing)}); {hint}"
         )
 
 
