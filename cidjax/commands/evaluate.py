@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from cidjax.commands import split_names
+
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "evaluation" / "default.yaml"
 
 CONFIG_KEYS = {
@@ -73,7 +75,7 @@ def settings_from_args(args: argparse.Namespace):
     if args.suite is not None:
         config["suite"] = args.suite
     if args.planners is not None:
-        config["planners"] = [p.strip() for p in args.planners.split(",") if p.strip()]
+        config["planners"] = split_names(args.planners)
     for flag, key in (("episodes", "episodes"), ("seed", "seed"), ("out", "out")):
         if getattr(args, flag) is not None:
             config[key] = getattr(args, flag)

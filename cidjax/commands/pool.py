@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from cidjax.commands import split_names
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -32,11 +34,9 @@ def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.pool import pool_runs
     from cidjax.evaluation.report import markdown_table
 
-    planners = [p.strip() for p in args.planners.split(",") if p.strip()] if args.planners else None
+    planners = split_names(args.planners) if args.planners else None
     summary = pool_runs(args.runs, args.out, planners, args.paired_with)
-    seeds = ", ".join(map(str, summary["seeds"]))
-    title = f"{summary['suite']} suite, seeds {seeds}, {summary['episodes_per_planner']} episodes"
-    print(markdown_table(summary["planners"], title))
+    print(markdown_table(summary["planners"], summary["title"]))
     if "paired" in summary:
         ref = summary["paired_with"]
         print(f"travel time on the episodes both finished ({ref} / planner):")

@@ -181,18 +181,21 @@ def pool_runs(
         "seeds": seeds,
         "episodes_per_planner": len(keys),
         "planner_order": chosen,
-        "sources": [str(d) for d in dirs],
+        "title": f"{first['suite']} suite, seeds {', '.join(map(str, seeds))}, "
+        f"{len(keys)} episodes",
     }
     if paired_with is not None:
         meta["paired_with"] = paired_with
         meta["paired"] = paired_travel_times(pooled, keys, chosen, paired_with)
-    title = f"{first['suite']} suite, seeds {', '.join(map(str, seeds))}, {len(keys)} episodes"
     out.mkdir(parents=True, exist_ok=True)
-    paths = write_report(out, summaries, {**meta, "per_seed": per_seed}, chosen, title=title)
+    paths = write_report(
+        out, summaries, {**meta, "per_seed": per_seed}, chosen, title=meta["title"]
+    )
     atomic_write_json(
         out / POOL_FILE,
         {
-            **meta,
+            "suite": first["suite"],
+            "seeds": seeds,
             "runs": [
                 {"dir": str(d), "seed": f["seed"], "planners": sorted({n for n, _ in r})}
                 for d, f, r in runs

@@ -241,7 +241,7 @@ def tag_mode_mdp_simulate(t, states, weights, randoms, depth, stop):
     undiscounted value from `depth` to `stop`."""
     mdp = np.asarray(t.mdp_action)
     step = _vmapped_step(t)
-    nc, t_discount = t.num_cells, DISCOUNT
+    nc = t.num_cells
 
     def simulate(members, d):
         if d >= stop or len(members) == 0:
@@ -259,7 +259,7 @@ def tag_mode_mdp_simulate(t, states, weights, randoms, depth, stop):
             states[i] = np.asarray(out.state[i])
             if not bool(out.terminal[i]):
                 parts.setdefault(int(out.obs[i]), []).append(i)
-        return value + t_discount * sum(simulate(np.asarray(p), d + 1) for p in parts.values())
+        return value + DISCOUNT * sum(simulate(np.asarray(p), d + 1) for p in parts.values())
 
     members = np.flatnonzero(weights > 0)
     return simulate(members, depth)

@@ -74,5 +74,7 @@ def test_search_is_the_reference_despot(name, k, trials, sim_len, seed):
     q_lower, q_upper = ref.q_bounds()
     np.testing.assert_allclose(np.asarray(out.q_lower), q_lower, rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(np.asarray(out.q_upper), q_upper, rtol=1e-4, atol=1e-4)
-    if ref.root.default < q_lower.max():
-        assert int(out.action) == int(np.argmax(q_lower))
+    # The search beat the default policy at the root, so DESPOT's choice is the best
+    # lower-bound action.
+    assert ref.root.default < q_lower.max()
+    assert int(out.action) == int(np.argmax(q_lower))
