@@ -50,9 +50,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="evaluate planners on a scenario suite (collision rate, travel time)",
         description=(
             "Run every planner on the same episodes of a suite, write episodes.jsonl as "
-            "episodes finish (an interrupted run resumes), then summary.json, table.md, "
-            "table.csv, tradeoff.png and GIFs into --out. Without arguments: a short "
-            "adversarial comparison of all planners (configs/evaluation/default.yaml)."
+            "episodes finish (an interrupted run resumes), then summary.json, table.md "
+            "(also per scenario), table.csv, tradeoff.png, scenarios.png and GIFs into "
+            "--out. Without arguments: a short adversarial comparison of all planners "
+            "(configs/evaluation/default.yaml)."
         ),
     )
     parser.add_argument("--config", default=str(DEFAULT_CONFIG), help="evaluation YAML")
@@ -101,11 +102,13 @@ def settings_from_args(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from cidjax.evaluation.report import markdown_table
+    from cidjax.evaluation.report import markdown_table, scenario_markdown_table
     from cidjax.evaluation.runner import evaluate
 
     settings = settings_from_args(args)
     summary = evaluate(settings, show_progress=not args.quiet)
     print(markdown_table(summary["planners"], f"{settings.suite} suite, seed {settings.seed}"))
-    print(f"results in {settings.out_dir}/ (summary.json, table.md, table.csv, tradeoff.png)")
+    print(scenario_markdown_table(summary["per_scenario"], "Per scenario"))
+    names = ", ".join(Path(path).name for path in summary["paths"].values())
+    print(f"results in {settings.out_dir}/ ({names})")
     return 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from cidjax.commands import split_names
 
@@ -14,8 +15,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Pool evaluation folders of the same configuration (other seeds, other groups "
             "of planners) into one table: summary.json (with each seed's own table under "
-            "per_seed), table.md, table.csv, tradeoff.png and pool.json in --out. Every "
-            "pooled planner must have run the same (seed, episode) pairs."
+            "per_seed), table.md (also per scenario), table.csv, tradeoff.png, scenarios.png "
+            "and pool.json in --out. Every pooled planner must have run the same (seed, "
+            "episode) pairs."
         ),
     )
     parser.add_argument("runs", nargs="+", help="folders written by `cidjax evaluate --out`")
@@ -32,11 +34,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.pool import pool_runs
-    from cidjax.evaluation.report import markdown_table
+    from cidjax.evaluation.report import markdown_table, scenario_markdown_table
 
     planners = split_names(args.planners) if args.planners else None
     summary = pool_runs(args.runs, args.out, planners, args.paired_with)
     print(markdown_table(summary["planners"], summary["title"]))
+    print(scenario_markdown_table(summary["per_scenario"], "Per scenario"))
     if "paired" in summary:
         ref = summary["paired_with"]
         print(f"travel time on the episodes both finished ({ref} / planner):")
@@ -49,5 +52,6 @@ def run(args: argparse.Namespace) -> int:
                 )
             else:
                 print(f"  {name}: no episode both finished")
-    print(f"pooled table in {args.out}/ (summary.json, table.md, table.csv, tradeoff.png)")
+    names = ", ".join(Path(path).name for path in summary["paths"].values())
+    print(f"pooled table in {args.out}/ ({names}, pool.json)")
     return 0

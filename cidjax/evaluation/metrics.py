@@ -93,3 +93,23 @@ def summarize_planner(records: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
         "missed_destination": outcomes.count("missed_destination"),
         "decision_latency_ms": float(np.mean(latencies)) if latencies else None,
     }
+
+
+def summarize_by_scenario(
+    records_by_planner: Mapping[str, Iterable[Mapping[str, Any]]],
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """`scenario label -> planner -> summarize_planner` of that planner's episodes of the
+    scenario (the records' `scenario`, e.g. `adversarial/scenario-1`): which scenarios a
+    planner's collisions and slow episodes come from. Labels sorted, planners in order."""
+    grouped: dict[str, dict[str, list[Mapping[str, Any]]]] = {}
+    for planner, records in records_by_planner.items():
+        for record in records:
+            by_planner = grouped.setdefault(record["scenario"], {})
+            by_planner.setdefault(planner, []).append(record)
+    return {
+        label: {
+            planner: summarize_planner(grouped[label].get(planner, []))
+            for planner in records_by_planner
+        }
+        for label in sorted(grouped)
+    }

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from cidjax.evaluation.metrics import summarize_planner
+from cidjax.evaluation.metrics import summarize_by_scenario, summarize_planner
 from cidjax.evaluation.report import write_report
 from cidjax.evaluation.store import (
     EPISODES_FILE,
@@ -169,7 +169,9 @@ def pool_runs(
     if paired_with is not None and paired_with not in chosen:
         raise ValueError(f"pool: --paired-with {paired_with!r} is not pooled; pooled: {chosen}")
     seeds = sorted({s for s, _ in keys})
-    summaries = {p: summarize_planner(pooled[(p, s, e)] for s, e in keys) for p in chosen}
+    records = {p: [pooled[(p, s, e)] for s, e in keys] for p in chosen}
+    summaries = {p: summarize_planner(records[p]) for p in chosen}
+    per_scenario = summarize_by_scenario(records)
     per_seed = {
         str(seed): {
             p: summarize_planner(pooled[(p, s, e)] for s, e in keys if s == seed) for p in chosen
@@ -189,7 +191,12 @@ def pool_runs(
         meta["paired"] = paired_travel_times(pooled, keys, chosen, paired_with)
     out.mkdir(parents=True, exist_ok=True)
     paths = write_report(
-        out, summaries, {**meta, "per_seed": per_seed}, chosen, title=meta["title"]
+        out,
+        summaries,
+        {**meta, "per_seed": per_seed},
+        chosen,
+        title=meta["title"],
+        per_scenario=per_scenario,
     )
     atomic_write_json(
         out / POOL_FILE,
@@ -207,5 +214,6 @@ def pool_runs(
         **meta,
         "planners": summaries,
         "per_seed": per_seed,
+        "per_scenario": per_scenario,
         "paths": {k: str(v) for k, v in paths.items()},
     }

@@ -9,6 +9,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from cidjax.io import atomic_write_bytes, atomic_write_json, atomic_write_text
 
 TABLE_COLUMNS = (
@@ -81,6 +83,72 @@ def csv_table(planners: Mapping[str, Mapping[str, Any]]) -> str:
     return buffer.getvalue()
 
 
+def scenario_label(label: str) -> str:
+    """`adversarial/scenario-1` -> `scenario-1`: the suite is in the title already."""
+    return label.rsplit("/", 1)[-1]
+
+
+def scenario_markdown_table(
+    per_scenario: Mapping[str, Mapping[str, Mapping[str, Any]]], title: str = ""
+) -> str:
+    """One row per planner, one column per scenario: `collisions/episodes, mean travel time
+    of the successful episodes (s)` (`-` where none succeeded)."""
+    labels = list(per_scenario)
+    planners = list(per_scenario[labels[0]]) if labels else []
+    lines = [f"**{title}**", ""] if title else []
+    lines.append("Collisions / episodes, mean travel time of the successful episodes (s).")
+    lines.append("")
+    lines.append("| Planner | " + " | ".join(scenario_label(x) for x in labels) + " |")
+    lines.append("|" + "|".join(["---"] + ["---:"] * len(labels)) + "|")
+    for name in planners:
+        cells = []
+        for label in labels:
+            s = per_scenario[label][name]
+            travel = _cell("travel_time_mean_s", s["travel_time_mean_s"])
+            cells.append(f"{s['collisions']}/{s['episodes']}, {travel}")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def scenario_plot_png(
+    per_scenario: Mapping[str, Mapping[str, Mapping[str, Any]]], title: str = ""
+) -> bytes:
+    """Collision rate and mean travel time per scenario, grouped bars of the planners: where
+    each planner collides and where it is slow. Returns PNG bytes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(per_scenario)
+    planners = list(per_scenario[labels[0]]) if labels else []
+    x = np.arange(len(labels))
+    width = 0.8 / max(len(planners), 1)
+    fig, (ax_rate, ax_time) = plt.subplots(1, 2, figsize=(11.0, 4.2), dpi=110)
+    for i, name in enumerate(planners):
+        stats = [per_scenario[label][name] for label in labels]
+        rates = [s["collision_rate"] or 0.0 for s in stats]
+        times = [s["travel_time_mean_s"] or 0.0 for s in stats]
+        offset = x - 0.4 + width * (i + 0.5)
+        ax_rate.bar(offset, rates, width, label=name)
+        ax_time.bar(offset, times, width, label=name)
+    for ax, ylabel in (
+        (ax_rate, "collision rate"),
+        (ax_time, "mean travel time of successful episodes (s)"),
+    ):
+        ax.set_xticks(x, [scenario_label(label) for label in labels])
+        ax.set_ylabel(ylabel)
+        ax.grid(axis="y", alpha=0.3)
+    ax_rate.set_ylim(0.0, 1.0)
+    ax_time.legend(fontsize=7, loc="best")
+    fig.suptitle(f"{title}: per scenario" if title else "per scenario")
+    buffer = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buffer, format="png")
+    plt.close(fig)
+    return buffer.getvalue()
+
+
 def tradeoff_plot_png(planners: Mapping[str, Mapping[str, Any]], title: str = "") -> bytes:
     """Collision rate (with its Wilson interval) against mean travel time, one point per
     planner: the safety/efficiency trade-off the paper argues. Returns PNG bytes."""
@@ -132,9 +200,12 @@ def write_report(
     meta: Mapping[str, Any],
     planner_order: Sequence[str] | None = None,
     title: str | None = None,
+    per_scenario: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
 ) -> dict[str, Path]:
     """Write summary.json, table.md, table.csv and tradeoff.png into `out_dir` (titled
-    `title`, by default the suite and seed of `meta`)."""
+    `title`, by default the suite and seed of `meta`). With `per_scenario`
+    (`metrics.summarize_by_scenario`), summary.json holds it too, table.md adds the
+    per-scenario table and scenarios.png plots it."""
     out_dir = Path(out_dir)
     order = list(planner_order) if planner_order else list(planners)
     planners = {name: planners[name] for name in order}
@@ -145,8 +216,19 @@ def write_report(
         "table_csv": out_dir / "table.csv",
         "plot": out_dir / "tradeoff.png",
     }
-    atomic_write_json(paths["summary"], {**meta, "planners": planners})
-    atomic_write_text(paths["table_md"], markdown_table(planners, title))
+    table = markdown_table(planners, title)
+    extra: dict[str, Any] = {}
+    if per_scenario:
+        per_scenario = {
+            label: {name: by_planner[name] for name in order}
+            for label, by_planner in per_scenario.items()
+        }
+        extra["per_scenario"] = per_scenario
+        table += "\n" + scenario_markdown_table(per_scenario, "Per scenario")
+        paths["scenario_plot"] = out_dir / "scenarios.png"
+        atomic_write_bytes(paths["scenario_plot"], scenario_plot_png(per_scenario, title))
+    atomic_write_json(paths["summary"], {**meta, "planners": planners, **extra})
+    atomic_write_text(paths["table_md"], table)
     atomic_write_text(paths["table_csv"], csv_table(planners))
     atomic_write_bytes(paths["plot"], tradeoff_plot_png(planners, title))
     return paths

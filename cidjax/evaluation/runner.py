@@ -23,7 +23,7 @@ import numpy as np
 
 from cidjax import __version__
 from cidjax.evaluation import loop
-from cidjax.evaluation.metrics import summarize_planner
+from cidjax.evaluation.metrics import summarize_by_scenario, summarize_planner
 from cidjax.evaluation.report import write_report
 from cidjax.evaluation.store import EpisodeStore
 from cidjax.planning import make_planner, planner_names
@@ -293,9 +293,9 @@ def evaluate(
                 keep_trace=gif_wanted,
             )
             traces += found
-    summaries = {
-        p: summarize_planner(store.planner_records(p, settings.episodes)) for p in planners
-    }
+    records = {p: store.planner_records(p, settings.episodes) for p in planners}
+    summaries = {p: summarize_planner(records[p]) for p in planners}
+    per_scenario = summarize_by_scenario(records)
     for name in planners:
         summaries[name]["compile_s"] = round(timings[name]["compile_s"], 2)
     meta = {
@@ -306,12 +306,23 @@ def evaluate(
         "devices": len(jax.local_devices()),
         "planner_order": planners,
     }
-    paths = write_report(settings.out_dir, summaries, meta, planner_order=planners)
+    paths = write_report(
+        settings.out_dir,
+        summaries,
+        meta,
+        planner_order=planners,
+        per_scenario=per_scenario,
+    )
     if settings.gifs and traces:
         from cidjax.evaluation.animate import write_episode_gifs
 
         write_episode_gifs(Path(settings.out_dir), traces, world_config)
-    return {**meta, "planners": summaries, "paths": {k: str(v) for k, v in paths.items()}}
+    return {
+        **meta,
+        "planners": summaries,
+        "per_scenario": per_scenario,
+        "paths": {k: str(v) for k, v in paths.items()},
+    }
 
 
 def _gif_chooser(settings: EvalSettings) -> Callable[[dict[str, Any]], bool]:

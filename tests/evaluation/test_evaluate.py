@@ -68,6 +68,13 @@ def test_summary_has_every_key(full_run):
     labels = {json.loads(line)["scenario"] for line in lines}
     assert all(label.startswith("adversarial/scenario-") for label in labels), labels
     assert (full_run / "tradeoff.png").exists() and (full_run / "table.md").exists()
+    # The per-scenario summaries split each planner's episodes by the records' label.
+    per_scenario = json.loads((full_run / "summary.json").read_text())["per_scenario"]
+    assert sorted(per_scenario) == sorted(labels)
+    for name, stats in planners.items():
+        for key in ("episodes", "collisions", "successes", "timeouts"):
+            assert sum(per_scenario[label][name][key] for label in labels) == stats[key]
+    assert (full_run / "scenarios.png").exists()
 
 
 def test_same_seed_same_table_and_resume(full_run, tmp_path):

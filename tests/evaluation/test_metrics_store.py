@@ -4,7 +4,12 @@ import json
 
 import pytest
 
-from cidjax.evaluation.metrics import mean_interval, summarize_planner, wilson_interval
+from cidjax.evaluation.metrics import (
+    mean_interval,
+    summarize_by_scenario,
+    summarize_planner,
+    wilson_interval,
+)
 from cidjax.evaluation.report import markdown_table, write_report
 from cidjax.evaluation.store import EpisodeStore
 
@@ -33,13 +38,14 @@ def test_mean_interval_matches_t_distribution():
     assert mean_interval([]) == (None, None)
 
 
-def _record(planner, episode, outcome, travel=60.0):
+def _record(planner, episode, outcome, travel=60.0, scenario="adversarial/scenario-1"):
     return {
         "planner": planner,
         "episode": episode,
         "outcome": outcome,
         "travel_time_s": travel,
         "decision_latency_ms": 10.0,
+        "scenario": scenario,
     }
 
 
@@ -118,3 +124,51 @@ def test_report_files(tmp_path):
     assert markdown_table(planners).count("\n") == 4
     csv_lines = paths["table_csv"].read_text().splitlines()
     assert csv_lines[0].startswith("planner,episodes,collision_rate") and len(csv_lines) == 3
+
+
+def test_by_scenario_splits_each_planners_episodes():
+    labels = ["adversarial/scenario-4", "adversarial/scenario-1", "adversarial/scenario-4"]
+    records = {
+        "slow": [_record("slow", i, "success", 100.0 + i, labels[i]) for i in range(3)],
+        "fast": [
+            _record("fast", 0, "collision", 20.0, labels[0]),
+            _record("fast", 1, "success", 50.0, labels[1]),
+            _record("fast", 2, "success", 55.0, labels[2]),
+        ],
+    }
+    by = summarize_by_scenario(records)
+    assert list(by) == ["adversarial/scenario-1", "adversarial/scenario-4"]
+    assert list(by["adversarial/scenario-4"]) == ["slow", "fast"]
+    four = by["adversarial/scenario-4"]
+    assert four["slow"]["episodes"] == 2 and four["slow"]["travel_time_mean_s"] == 101.0
+    assert four["fast"]["collisions"] == 1 and four["fast"]["travel_time_mean_s"] == 55.0
+    assert by["adversarial/scenario-1"]["fast"]["travel_time_mean_s"] == 50.0
+    # The scenarios partition each planner's episodes.
+    for name in records:
+        assert sum(by[label][name]["episodes"] for label in by) == 3
+
+
+def test_report_per_scenario_table_and_plot(tmp_path):
+    records = {
+        "cid": [_record("cid", 0, "success", 70.0), _record("cid", 1, "success", 90.0)],
+        "optimistic": [
+            _record("optimistic", 0, "collision", 10.0),
+            _record("optimistic", 1, "success", 50.0, "adversarial/scenario-2"),
+        ],
+    }
+    records["cid"][1]["scenario"] = "adversarial/scenario-2"
+    planners = {name: summarize_planner(r) for name, r in records.items()}
+    paths = write_report(
+        tmp_path,
+        planners,
+        {"suite": "adversarial", "seed": 0},
+        planner_order=["optimistic", "cid"],
+        per_scenario=summarize_by_scenario(records),
+    )
+    table = paths["table_md"].read_text()
+    assert "| Planner | scenario-1 | scenario-2 |" in table
+    assert "| optimistic | 1/1, - | 0/1, 50.0 |" in table
+    assert table.index("| optimistic | 1/1") < table.index("| cid | 0/1, 70.0 | 0/1, 90.0 |")
+    summary = json.loads(paths["summary"].read_text())
+    assert summary["per_scenario"]["adversarial/scenario-1"]["optimistic"]["collisions"] == 1
+    assert paths["scenario_plot"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

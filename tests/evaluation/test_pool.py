@@ -31,6 +31,7 @@ def _run(path, seed, planners, outcomes, settings=SETTINGS, suite="adversarial")
             "travel_time_s": 50.0 + 10 * seed + e + (5.0 if p == "b" else 0.0),
             "decision_latency_ms": 7.0 + seed,
             "batch_size": 2,
+            "scenario": f"{suite}/scenario-{1 + e % 2}",
         }
         for p in planners
         for e, outcome in enumerate(outcomes[p])
@@ -61,8 +62,13 @@ def test_pool_is_the_table_of_all_episodes(runs):
     assert written["planners"]["a"]["collision_rate"] == 0.25
     assert written["per_seed"]["1"]["b"]["timeouts"] == 1
     assert written["per_seed"]["0"]["a"]["episodes"] == 2
+    # Episode 1 of each seed is scenario-2; a's collision is seed 0's episode 1.
+    assert written["per_scenario"]["adversarial/scenario-2"]["a"]["collisions"] == 1
+    assert written["per_scenario"]["adversarial/scenario-1"]["b"]["timeouts"] == 1
+    assert (root / "pooled" / "scenarios.png").exists()
     table = (root / "pooled" / "table.md").read_text()
     assert "seeds 0, 1, 4 episodes" in table and "| a | 4 | 0.25 |" in table
+    assert "| a | 0/2, 55.0 | 1/2, 61.0 |" in table
     pool = json.loads((root / "pooled" / "pool.json").read_text())
     assert [r["planners"] for r in pool["runs"]] == [["a"], ["b"], ["a", "b"]]
     assert pool["planner_settings"] == SETTINGS
