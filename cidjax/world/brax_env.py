@@ -1,0 +1,260 @@
+"""The traffic world as a Brax environment (`brax.envs.base.Env`), for reinforcement learning.
+
+`DrivingEnv` wraps the pure `cidjax.world.env` functions: `reset(rng)` draws one episode
+from a bank of scenarios sampled once on the host (suites mix the paper's scenarios), and
+`step(state, action)` advances the world 0.25 s. Both jit and vmap, so Brax's training
+wrappers (`brax.envs.wrappers.training.wrap`) and agents (PPO, SAC) run on it unchanged.
+
+- Action `f32[action_size]` in [-1, 1] (Brax's convention for continuous actions):
+  `action[0]` picks the lane command by thirds (below -1/3 a right lane change, above
+  1/3 a left one, else lane keep); with `speed_control`, `action[1]` sets the target
+  speed `(action[1] + 1) / 2 * speed_limit`, otherwise the ego keeps the paper's TTC
+  speed rule (eq. 3/4), as every planner of the paper does.
+- Observation `f32[observation_size]`: the ego's features (`EGO_FEATURES`) then, for the
+  `max_exo` nearest exo-vehicles, `EXO_FEATURES` relative to the ego (zeros for empty
+  slots, with `valid` 0). Kinematics only: styles and intents stay hidden, as they are
+  from the ego.
+- Reward (`DrivingRewards`): progress along the road, 1 per step at the speed limit, a
+  cost per lane-change command the road allows, and a terminal bonus or penalty by
+  outcome (collision, success, missed destination, timeout).
+- `done` is 1.0 once the world's episode ended (collision, goal, missed destination,
+  its own time limit); a finished episode stays frozen and earns nothing.
+
+Needs the `rl` extra: `pip install "cidjax[rl]"`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+try:
+    from brax.envs.base import Env, State
+except ImportError as error:  # pragma: no cover - exercised only without the extra
+    raise ImportError(
+        'cidjax.world.brax_env needs Brax: pip install "cidjax[rl]" (or pip install brax)'
+    ) from error
+
+from cidjax import road as rd
+from cidjax.types import Action
+from cidjax.world import env as world_env
+from cidjax.world import scenarios
+from cidjax.world.config import WorldConfig, default_world_config
+from cidjax.world.types import EgoCommand, Outcome, SpeedMode, WorldState
+
+EGO_FEATURES = (
+    "speed / speed_limit",
+    "distance to lane centre / lane_width",
+    "lane / num_lanes",
+    "destination lane - lane",
+    "(goal_x - x) / road length",
+    "left lane exists",
+    "right lane exists",
+    "target lane - lane (a lane change under way)",
+    "lateral speed (m/s)",
+)
+"""The ego's part of the observation, in order."""
+EXO_FEATURES = (
+    "dx / 50 m",
+    "dy / lane_width",
+    "(speed - ego speed) / speed_limit",
+    "heading (rad)",
+    "acceleration / 3 m/s^2",
+    "valid",
+)
+"""Each exo-vehicle slot of the observation, in order (nearest first)."""
+LANE_THRESHOLD = 1.0 / 3.0
+"""|action[0]| above this commands a lane change (left if positive)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DrivingRewards:
+    """Reward terms of `DrivingEnv` (per 0.25 s step unless said otherwise).
+
+    Attributes:
+        progress: times the ego's advance in x over `speed_limit * step_s` (1 per step
+            at the speed limit).
+        lane_change: for each lane-change command the road allowed (usually negative).
+        collision, success, missed_destination, timeout: once, on the step that ends
+            the episode with that outcome.
+    """
+
+    progress: float = 1.0
+    lane_change: float = -0.1
+    collision: float = -100.0
+    success: float = 20.0
+    missed_destination: float = -20.0
+    timeout: float = 0.0
+
+
+def _nearest_exo(state: WorldState, max_exo: int) -> jax.Array:
+    """int32[max_exo] indices of the nearest valid exo-vehicles (padded with invalid ones)."""
+    dist = jnp.hypot(state.x - state.x[0], state.y - state.y[0])
+    dist = jnp.where(state.valid, dist, jnp.inf).at[0].set(jnp.inf)
+    _, index = jax.lax.top_k(-dist, max_exo)
+    return index
+
+
+def observation(state: WorldState, max_exo: int) -> jax.Array:
+    """f32[len(EGO_FEATURES) + max_exo * len(EXO_FEATURES)] features of `state`."""
+    road = state.road
+    x, y, v = state.x[0], state.y[0], state.speed[0]
+    lane = rd.lane_index(road, y)
+    ego = jnp.stack(
+        [
+            v / road.speed_limit,
+            rd.distance_to_lane_center(road, y) / road.lane_width,
+            lane / road.num_lanes,
+            (road.dest_lane - lane).astype(jnp.float32),
+            (road.goal_x - x) / road.length,
+            rd.left_lane_exists(road, x, y).astype(jnp.float32),
+            rd.right_lane_exists(road, x, y).astype(jnp.float32),
+            (state.ego_target_lane - lane).astype(jnp.float32),
+            state.lat_speed[0],
+        ]
+    ).astype(jnp.float32)
+    i = _nearest_exo(state, max_exo)
+    valid = state.valid[i] & (i != 0)
+    exo = jnp.stack(
+        [
+            (state.x[i] - x) / 50.0,
+            (state.y[i] - y) / road.lane_width,
+            (state.speed[i] - v) / road.speed_limit,
+            state.heading[i],
+            state.accel[i] / 3.0,
+            jnp.ones_like(state.x[i]),
+        ],
+        axis=-1,
+    )
+    exo = jnp.where(valid[:, None], exo, 0.0).astype(jnp.float32)
+    return jnp.concatenate([ego, exo.reshape(-1)])
+
+
+class DrivingEnv(Env):
+    """The cidjax traffic world behind Brax's `Env` interface (see the module docstring).
+
+    Args:
+        scenario: a scenario or suite name (`cidjax scenarios`), e.g. `adversarial`,
+            `normal`, `scenario-2`.
+        num_scenarios: size of the scenario bank `reset` draws from (sampled once, on
+            the host, with seeds `seed * num_scenarios + i`).
+        seed: seed of the bank (the same seed, the same bank).
+        config: the world's `WorldConfig` (default: `default_world_config()`).
+        rewards: the reward terms.
+        max_exo: exo-vehicle slots in the observation (nearest first).
+        speed_control: add `action[1]`, a target speed, instead of the TTC speed rule.
+    """
+
+    def __init__(
+        self,
+        scenario: str = "adversarial",
+        num_scenarios: int = 64,
+        seed: int = 0,
+        config: WorldConfig | None = None,
+        rewards: DrivingRewards = DrivingRewards(),
+        max_exo: int = 6,
+        speed_control: bool = False,
+    ):
+        if num_scenarios < 1:
+            raise ValueError(f"num_scenarios must be >= 1, got {num_scenarios}")
+        self.config = config or default_world_config()
+        if not 1 <= max_exo <= self.config.max_vehicles - 1:
+            raise ValueError(
+                f"max_exo must be in 1..{self.config.max_vehicles - 1} (the world's "
+                f"max_vehicles - 1), got {max_exo}"
+            )
+        self.scenario = scenario
+        self.rewards = rewards
+        self.max_exo = max_exo
+        self.speed_control = speed_control
+        seeds = seed * num_scenarios + np.arange(num_scenarios)
+        self.bank = scenarios.sample_suite(scenario, seeds, self.config)
+        self.num_scenarios = num_scenarios
+
+    @property
+    def observation_size(self) -> int:
+        return len(EGO_FEATURES) + self.max_exo * len(EXO_FEATURES)
+
+    @property
+    def action_size(self) -> int:
+        return 2 if self.speed_control else 1
+
+    @property
+    def backend(self) -> str:
+        return "cidjax"
+
+    def reset(self, rng: jax.Array) -> State:
+        """A new episode: a scenario drawn from the bank, driver parameters from `rng`."""
+        k_pick, k_reset, k_next = jax.random.split(rng, 3)
+        pick = jax.random.randint(k_pick, (), 0, self.num_scenarios)
+        scenario = jax.tree.map(lambda leaf: leaf[pick], self.bank)
+        world = world_env.reset(k_reset, scenario, self.config)
+        zero = jnp.float32(0.0)
+        metrics = {
+            "progress_m": zero,
+            "collision": zero,
+            "success": zero,
+            "lane_changes": zero,
+        }
+        info = {"rng": k_next, "scenario_index": pick, "outcome": world.outcome}
+        return State(world, observation(world, self.max_exo), zero, zero, metrics, info)
+
+    def command(self, action: jax.Array, world: WorldState) -> EgoCommand:
+        """The world's `EgoCommand` for a Brax action (see the module docstring)."""
+        if action.shape[-1:] != (self.action_size,):
+            raise ValueError(
+                f"DrivingEnv: action must have shape ({self.action_size},) (speed_control="
+                f"{self.speed_control}), got {action.shape}"
+            )
+        lane = jnp.where(
+            action[0] > LANE_THRESHOLD,
+            Action.LEFT_LANE_CHANGE,
+            jnp.where(action[0] < -LANE_THRESHOLD, Action.RIGHT_LANE_CHANGE, Action.LANE_KEEP),
+        ).astype(jnp.int32)
+        command = EgoCommand.lane(lane)
+        if self.speed_control:
+            target = (jnp.clip(action[1], -1.0, 1.0) + 1.0) / 2.0 * world.road.speed_limit
+            command = command.replace(
+                speed_mode=jnp.int32(SpeedMode.TARGET_SPEED), speed_value=target
+            )
+        return command
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """Advance 0.25 s; a finished episode is returned frozen with reward 0."""
+        world: WorldState = state.pipeline_state
+        key, k_next = jax.random.split(state.info["rng"])
+        command = self.command(jnp.asarray(action, jnp.float32), world)
+        new, out = world_env.step(key, world, command, self.config)
+        r = self.rewards
+        progress = new.x[0] - world.x[0]
+        lane_change = out.action_executed & (command.action != Action.LANE_KEEP)
+        ended = out.alive & out.done
+        outcomes = (Outcome.COLLISION, Outcome.SUCCESS, Outcome.MISSED_DESTINATION, Outcome.TIMEOUT)
+        terminal = jnp.select(
+            [new.outcome == o for o in outcomes],
+            [r.collision, r.success, r.missed_destination, r.timeout],
+            0.0,
+        )
+        reward = (
+            r.progress * progress / (world.road.speed_limit * self.config.step_s)
+            + r.lane_change * lane_change
+            + jnp.where(ended, terminal, 0.0)
+        ).astype(jnp.float32)
+        metrics = {
+            "progress_m": progress.astype(jnp.float32),
+            "collision": (ended & (new.outcome == Outcome.COLLISION)).astype(jnp.float32),
+            "success": (ended & (new.outcome == Outcome.SUCCESS)).astype(jnp.float32),
+            "lane_changes": lane_change.astype(jnp.float32),
+        }
+        info = {**state.info, "rng": k_next, "outcome": new.outcome}
+        return state.replace(
+            pipeline_state=new,
+            obs=observation(new, self.max_exo),
+            reward=reward,
+            done=new.done.astype(jnp.float32),
+            metrics=metrics,
+            info=info,
+        )
