@@ -243,7 +243,8 @@ class DrivingEnv(Env):
             + r.lane_change * lane_change
             + jnp.where(ended, terminal, 0.0)
         ).astype(jnp.float32)
-        metrics = {
+        metrics = {  # wrappers add their own metrics (Brax's evaluator: `reward`); keep them
+            **state.metrics,
             "progress_m": progress.astype(jnp.float32),
             "collision": (ended & (new.outcome == Outcome.COLLISION)).astype(jnp.float32),
             "success": (ended & (new.outcome == Outcome.SUCCESS)).astype(jnp.float32),

@@ -111,6 +111,10 @@ def test_brax_training_wrappers_batch_like_single_episodes(env, jitted):
         np.testing.assert_allclose(batch.obs[i], single.obs, rtol=1e-5, atol=1e-6)
         assert float(batch.reward[i]) == pytest.approx(float(single.reward), abs=1e-5)
     assert batch.info["steps"].tolist() == [4.0, 4.0, 4.0]
+    # Brax's evaluator adds a metric of its own; a step must keep it (the carry of its scan).
+    evaluated = training.EvalWrapper(wrapped)
+    state = jax.jit(evaluated.reset)(keys)
+    assert set(jax.jit(evaluated.step)(state, actions).metrics) == set(state.metrics)
 
 
 def test_bad_input(env):
