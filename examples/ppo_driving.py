@@ -4,7 +4,8 @@ A starting point for reinforcement learning in the cidjax world: Brax's PPO as i
 on the traffic world behind Brax's `Env` (`cidjax.world.brax_env`). It prints PPO's
 evaluation return as training goes, then the collision rate, success rate and mean
 return of the trained policy and of lane keeping (the world's default ego) on the same
-evaluation episodes, and writes them to `--json`.
+evaluation episodes, writes them to `--json` and animates the trained policy on the
+first evaluation scenario as `--gif`.
 
     pip install -e ".[rl]"
     python examples/ppo_driving.py --scenario adversarial --timesteps 200000 --seed 0
@@ -27,7 +28,10 @@ from brax.training.agents.ppo import train as ppo
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from cidjax.io import atomic_write_json
+from cidjax.world import env as world_env
 from cidjax.world.brax_env import DrivingEnv
+from cidjax.world.export import episode_summary
+from cidjax.world.render import render_gif
 from cidjax.world.types import Outcome
 
 
@@ -77,6 +81,7 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=64)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", help="write the figures to this file")
+    parser.add_argument("--gif", help="animate the trained policy on one evaluation episode")
     args = parser.parse_args()
 
     env = DrivingEnv(args.scenario, num_scenarios=args.bank, seed=args.seed)
@@ -137,6 +142,12 @@ def main() -> None:
     print(f"training took {train_s:.0f} s")
     if args.json:
         atomic_write_json(args.json, results)
+    if args.gif:
+        policy = eval_env.world_policy(lambda obs, key: inference(obs, key)[0])
+        scenario = jax.tree.map(lambda leaf: leaf[0], eval_env.bank)
+        record = world_env.rollout(keys[0], scenario, eval_env.config, policy)
+        frames = render_gif(record, args.gif, progress=False)
+        print(episode_summary(record, "trained policy"), f"({frames} frames in {args.gif})")
 
 
 if __name__ == "__main__":

@@ -20,12 +20,17 @@ wrappers (`brax.envs.wrappers.training.wrap`) and agents (PPO, SAC) run on it un
 - `done` is 1.0 once the world's episode ended (collision, goal, missed destination,
   its own time limit); a finished episode stays frozen and earns nothing.
 
+`DrivingEnv.world_policy(policy)` turns a policy over these observations and actions back
+into a world `PolicyFn`, so that `cidjax.world.env.rollout` records its episodes and
+`cidjax.world.render.render_gif` animates them.
+
 Needs the `rl` extra: `pip install "cidjax[rl]"`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -43,7 +48,7 @@ from cidjax.types import Action
 from cidjax.world import env as world_env
 from cidjax.world import scenarios
 from cidjax.world.config import WorldConfig, default_world_config
-from cidjax.world.types import EgoCommand, Outcome, SpeedMode, WorldState
+from cidjax.world.types import EgoCommand, Observation, Outcome, PolicyFn, SpeedMode, WorldState
 
 EGO_FEATURES = (
     "speed / speed_limit",
@@ -90,18 +95,19 @@ class DrivingRewards:
     timeout: float = 0.0
 
 
-def _nearest_exo(state: WorldState, max_exo: int) -> jax.Array:
+def _nearest_exo(obs: Observation, max_exo: int) -> jax.Array:
     """int32[max_exo] indices of the nearest valid exo-vehicles (padded with invalid ones)."""
-    dist = jnp.hypot(state.x - state.x[0], state.y - state.y[0])
-    dist = jnp.where(state.valid, dist, jnp.inf).at[0].set(jnp.inf)
+    dist = jnp.hypot(obs.x - obs.x[0], obs.y - obs.y[0])
+    dist = jnp.where(obs.valid, dist, jnp.inf).at[0].set(jnp.inf)
     _, index = jax.lax.top_k(-dist, max_exo)
     return index
 
 
-def observation(state: WorldState, max_exo: int) -> jax.Array:
-    """f32[len(EGO_FEATURES) + max_exo * len(EXO_FEATURES)] features of `state`."""
-    road = state.road
-    x, y, v = state.x[0], state.y[0], state.speed[0]
+def observation_features(obs: Observation, max_exo: int) -> jax.Array:
+    """f32[len(EGO_FEATURES) + max_exo * len(EXO_FEATURES)]: what the ego sees (the world's
+    `Observation`, unbatched) as `DrivingEnv`'s observation vector."""
+    road = obs.road
+    x, y, v = obs.x[0], obs.y[0], obs.speed[0]
     lane = rd.lane_index(road, y)
     ego = jnp.stack(
         [
@@ -112,20 +118,20 @@ def observation(state: WorldState, max_exo: int) -> jax.Array:
             (road.goal_x - x) / road.length,
             rd.left_lane_exists(road, x, y).astype(jnp.float32),
             rd.right_lane_exists(road, x, y).astype(jnp.float32),
-            (state.ego_target_lane - lane).astype(jnp.float32),
-            state.lat_speed[0],
+            (obs.ego_target_lane - lane).astype(jnp.float32),
+            obs.ego_lateral_speed,
         ]
     ).astype(jnp.float32)
-    i = _nearest_exo(state, max_exo)
-    valid = state.valid[i] & (i != 0)
+    i = _nearest_exo(obs, max_exo)
+    valid = obs.valid[i] & (i != 0)
     exo = jnp.stack(
         [
-            (state.x[i] - x) / 50.0,
-            (state.y[i] - y) / road.lane_width,
-            (state.speed[i] - v) / road.speed_limit,
-            state.heading[i],
-            state.accel[i] / 3.0,
-            jnp.ones_like(state.x[i]),
+            (obs.x[i] - x) / 50.0,
+            (obs.y[i] - y) / road.lane_width,
+            (obs.speed[i] - v) / road.speed_limit,
+            obs.heading[i],
+            obs.accel[i] / 3.0,
+            jnp.ones_like(obs.x[i]),
         ],
         axis=-1,
     )
@@ -200,9 +206,12 @@ class DrivingEnv(Env):
             "lane_changes": zero,
         }
         info = {"rng": k_next, "scenario_index": pick, "outcome": world.outcome}
-        return State(world, observation(world, self.max_exo), zero, zero, metrics, info)
+        return State(world, self._features(world), zero, zero, metrics, info)
 
-    def command(self, action: jax.Array, world: WorldState) -> EgoCommand:
+    def _features(self, world: WorldState) -> jax.Array:
+        return observation_features(world_env.observe(world), self.max_exo)
+
+    def command(self, action: jax.Array, road: rd.Road) -> EgoCommand:
         """The world's `EgoCommand` for a Brax action (see the module docstring)."""
         if action.shape[-1:] != (self.action_size,):
             raise ValueError(
@@ -216,17 +225,29 @@ class DrivingEnv(Env):
         ).astype(jnp.int32)
         command = EgoCommand.lane(lane)
         if self.speed_control:
-            target = (jnp.clip(action[1], -1.0, 1.0) + 1.0) / 2.0 * world.road.speed_limit
+            target = (jnp.clip(action[1], -1.0, 1.0) + 1.0) / 2.0 * road.speed_limit
             command = command.replace(
                 speed_mode=jnp.int32(SpeedMode.TARGET_SPEED), speed_value=target
             )
         return command
 
+    def world_policy(self, policy: Callable[[jax.Array, jax.Array], jax.Array]) -> PolicyFn:
+        """A world `PolicyFn` from a policy over this env's observations and actions,
+        `policy(obs_vector, key) -> action` (Brax's inference functions have this form,
+        less their extras). With it `cidjax.world.env.rollout` records an episode that
+        `cidjax.world.render.render_gif` animates."""
+
+        def policy_fn(key: jax.Array, obs: Observation) -> EgoCommand:
+            action = policy(observation_features(obs, self.max_exo), key)
+            return self.command(jnp.asarray(action, jnp.float32), obs.road)
+
+        return policy_fn
+
     def step(self, state: State, action: jax.Array) -> State:
         """Advance 0.25 s; a finished episode is returned frozen with reward 0."""
         world: WorldState = state.pipeline_state
         key, k_next = jax.random.split(state.info["rng"])
-        command = self.command(jnp.asarray(action, jnp.float32), world)
+        command = self.command(jnp.asarray(action, jnp.float32), world.road)
         new, out = world_env.step(key, world, command, self.config)
         r = self.rewards
         progress = new.x[0] - world.x[0]
@@ -253,7 +274,7 @@ class DrivingEnv(Env):
         info = {**state.info, "rng": k_next, "outcome": new.outcome}
         return state.replace(
             pipeline_state=new,
-            obs=observation(new, self.max_exo),
+            obs=self._features(new),
             reward=reward,
             done=new.done.astype(jnp.float32),
             metrics=metrics,

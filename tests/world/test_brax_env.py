@@ -13,9 +13,10 @@ pytest.importorskip("brax")
 from brax.envs.wrappers import training  # noqa: E402
 
 from cidjax.types import Action  # noqa: E402
+from cidjax.world import env as world_env  # noqa: E402
 from cidjax.world.brax_env import EGO_FEATURES, EXO_FEATURES, DrivingEnv  # noqa: E402
 from cidjax.world.config import default_world_config  # noqa: E402
-from cidjax.world.types import Outcome, SpeedMode  # noqa: E402
+from cidjax.world.types import Outcome, SpeedMode, lane_keep_policy  # noqa: E402
 
 # A short time limit keeps the episodes (and so the loops below) short.
 WORLD = dataclasses.replace(default_world_config(), time_limit_s=8.0)
@@ -55,12 +56,12 @@ def test_action_to_command(env):
     world = env.reset(jax.random.PRNGKey(0)).pipeline_state
     for value, lane in ((0.9, Action.LEFT_LANE_CHANGE), (-0.5, Action.RIGHT_LANE_CHANGE),
                         (0.2, Action.LANE_KEEP)):  # fmt: skip
-        command = env.command(jnp.array([value]), world)
+        command = env.command(jnp.array([value]), world.road)
         assert int(command.action) == lane
         assert int(command.speed_mode) == SpeedMode.TTC_DEFAULT
     fast = DrivingEnv("scenario-2", num_scenarios=1, config=WORLD, speed_control=True)
     assert fast.action_size == 2
-    command = fast.command(jnp.array([0.0, 0.5]), world)
+    command = fast.command(jnp.array([0.0, 0.5]), world.road)
     assert int(command.speed_mode) == SpeedMode.TARGET_SPEED
     assert float(command.speed_value) == pytest.approx(0.75 * float(world.road.speed_limit))
 
@@ -132,3 +133,20 @@ def test_same_seed_same_bank():
     a = DrivingEnv("adversarial", num_scenarios=3, seed=2, config=WORLD)
     b = DrivingEnv("adversarial", num_scenarios=3, seed=2, config=WORLD)
     jax.tree.map(np.testing.assert_array_equal, a.bank, b.bank)
+
+
+def test_world_policy_records_the_episode_the_env_plays(env):
+    """`world_policy` turns an env-level policy into a world `PolicyFn`: a policy that
+    always answers lane keep records the same episode as the world's lane keeping."""
+    scenario = jax.tree.map(lambda leaf: leaf[1], env.bank)
+    key = jax.random.PRNGKey(4)
+    keep = env.world_policy(lambda obs, key: jnp.zeros(1))
+    ours = world_env.rollout(key, scenario, WORLD, keep, num_steps=12)
+    theirs = world_env.rollout(key, scenario, WORLD, lane_keep_policy, num_steps=12)
+    jax.tree.map(np.testing.assert_array_equal, ours, theirs)
+    # The policy sees the env's observation vector.
+    seen = []
+    env.world_policy(lambda obs, key: seen.append(obs.shape) or jnp.zeros(1))(
+        key, world_env.observe(env.reset(key).pipeline_state)
+    )
+    assert seen == [(env.observation_size,)]
