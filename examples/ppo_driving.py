@@ -10,8 +10,9 @@ first evaluation scenario as `--gif`.
     pip install -e ".[rl]"
     python examples/ppo_driving.py --scenario adversarial --timesteps 200000 --seed 0
 
-The defaults are small enough for a laptop CPU (minutes); a useful policy takes millions
-of steps (an accelerator: raise `--envs` to thousands).
+`--timesteps 20000 --envs 16` took 4-5 min on a shared 2-core CPU, most of it compiling
+(docs/world.md); a useful policy takes millions of steps (an accelerator: raise `--envs`
+to thousands).
 """
 
 from __future__ import annotations
