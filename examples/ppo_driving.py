@@ -60,7 +60,7 @@ def evaluate(env: DrivingEnv, policy, keys: jax.Array, steps: int) -> dict[str, 
 
         state = env.reset(key)
         (state, _, total), _ = jax.lax.scan(body, (state, key, jnp.float32(0.0)), None, steps)
-        return total, state.info["outcome"]
+        return total, state.pipeline_state.outcome
 
     totals, outcomes = jax.jit(jax.vmap(run))(keys)
     outcomes = np.asarray(outcomes)

@@ -18,6 +18,7 @@ from cidjax.cid.config import CIDConfig
 from cidjax.cid.model import MAX_EXO_LATERAL_SPEED, CIDParams, CIDState, initial_state
 from cidjax.planning import PlannerInputs
 from cidjax.types import STEP_SECONDS, Style
+from cidjax.world.env import nearest_vehicle_indices
 
 ERRATIC = jnp.array([False, True, True, True])
 """Which `Style` codes are erratic."""
@@ -37,9 +38,7 @@ def nearest_vehicles(inputs: PlannerInputs, max_exo: int) -> PlannerInputs:
     if v <= max_exo + 1:
         return inputs
     obs = inputs.obs
-    dist = jnp.hypot(obs.x - obs.x[0], obs.y - obs.y[0])
-    dist = jnp.where(obs.valid, dist, jnp.inf).at[0].set(-1.0)
-    _, index = jax.lax.top_k(-dist, max_exo + 1)
+    index = nearest_vehicle_indices(obs, max_exo + 1)
     obs = obs.replace(**{f: getattr(obs, f)[index] for f in _OBS_VEHICLE_FIELDS})
     return inputs.replace(
         obs=obs,

@@ -102,13 +102,13 @@ def settings_from_args(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from cidjax.evaluation.report import markdown_table, scenario_markdown_table
+    from cidjax.evaluation.report import report_markdown
     from cidjax.evaluation.runner import evaluate
 
     settings = settings_from_args(args)
     summary = evaluate(settings, show_progress=not args.quiet)
-    print(markdown_table(summary["planners"], f"{settings.suite} suite, seed {settings.seed}"))
-    print(scenario_markdown_table(summary["per_scenario"], "Per scenario"))
+    title = f"{settings.suite} suite, seed {settings.seed}"
+    print(report_markdown(summary["planners"], title, summary["per_scenario"]))
     names = ", ".join(Path(path).name for path in summary["paths"].values())
     print(f"results in {settings.out_dir}/ ({names})")
     return 0

@@ -34,12 +34,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.pool import pool_runs
-    from cidjax.evaluation.report import markdown_table, scenario_markdown_table
+    from cidjax.evaluation.report import report_markdown
 
     planners = split_names(args.planners) if args.planners else None
     summary = pool_runs(args.runs, args.out, planners, args.paired_with)
-    print(markdown_table(summary["planners"], summary["title"]))
-    print(scenario_markdown_table(summary["per_scenario"], "Per scenario"))
+    print(report_markdown(summary["planners"], summary["title"], summary["per_scenario"]))
     if "paired" in summary:
         ref = summary["paired_with"]
         print(f"travel time on the episodes both finished ({ref} / planner):")

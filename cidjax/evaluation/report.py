@@ -83,6 +83,25 @@ def csv_table(planners: Mapping[str, Mapping[str, Any]]) -> str:
     return buffer.getvalue()
 
 
+def _pyplot():
+    """matplotlib's pyplot on the file-only Agg backend (no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _png(fig) -> bytes:
+    """The figure as PNG bytes; the figure is closed."""
+    buffer = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buffer, format="png")
+    _pyplot().close(fig)
+    return buffer.getvalue()
+
+
 def scenario_label(label: str) -> str:
     """`adversarial/scenario-1` -> `scenario-1`: the suite is in the title already."""
     return label.rsplit("/", 1)[-1]
@@ -115,11 +134,7 @@ def scenario_plot_png(
 ) -> bytes:
     """Collision rate and mean travel time per scenario, grouped bars of the planners: where
     each planner collides and where it is slow. Returns PNG bytes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     labels = list(per_scenario)
     planners = list(per_scenario[labels[0]]) if labels else []
     x = np.arange(len(labels))
@@ -142,21 +157,13 @@ def scenario_plot_png(
     ax_rate.set_ylim(0.0, 1.0)
     ax_time.legend(fontsize=7, loc="best")
     fig.suptitle(f"{title}: per scenario" if title else "per scenario")
-    buffer = io.BytesIO()
-    fig.tight_layout()
-    fig.savefig(buffer, format="png")
-    plt.close(fig)
-    return buffer.getvalue()
+    return _png(fig)
 
 
 def tradeoff_plot_png(planners: Mapping[str, Mapping[str, Any]], title: str = "") -> bytes:
     """Collision rate (with its Wilson interval) against mean travel time, one point per
     planner: the safety/efficiency trade-off the paper argues. Returns PNG bytes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
     for name, s in planners.items():
         if s["travel_time_mean_s"] is None:
@@ -187,11 +194,20 @@ def tradeoff_plot_png(planners: Mapping[str, Mapping[str, Any]], title: str = ""
         ax.legend(fontsize=8, loc="best")
     else:
         ax.text(0.5, 0.5, "no successful episode yet", ha="center", transform=ax.transAxes)
-    buffer = io.BytesIO()
-    fig.tight_layout()
-    fig.savefig(buffer, format="png")
-    plt.close(fig)
-    return buffer.getvalue()
+    return _png(fig)
+
+
+def report_markdown(
+    planners: Mapping[str, Mapping[str, Any]],
+    title: str = "",
+    per_scenario: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
+) -> str:
+    """What `table.md` holds and the commands print: the table, then the per-scenario one
+    when `per_scenario` is given."""
+    text = markdown_table(planners, title)
+    if per_scenario:
+        text += "\n" + scenario_markdown_table(per_scenario, "Per scenario")
+    return text
 
 
 def write_report(
@@ -216,7 +232,6 @@ def write_report(
         "table_csv": out_dir / "table.csv",
         "plot": out_dir / "tradeoff.png",
     }
-    table = markdown_table(planners, title)
     extra: dict[str, Any] = {}
     if per_scenario:
         per_scenario = {
@@ -224,11 +239,10 @@ def write_report(
             for label, by_planner in per_scenario.items()
         }
         extra["per_scenario"] = per_scenario
-        table += "\n" + scenario_markdown_table(per_scenario, "Per scenario")
         paths["scenario_plot"] = out_dir / "scenarios.png"
         atomic_write_bytes(paths["scenario_plot"], scenario_plot_png(per_scenario, title))
     atomic_write_json(paths["summary"], {**meta, "planners": planners, **extra})
-    atomic_write_text(paths["table_md"], table)
+    atomic_write_text(paths["table_md"], report_markdown(planners, title, per_scenario))
     atomic_write_text(paths["table_csv"], csv_table(planners))
     atomic_write_bytes(paths["plot"], tradeoff_plot_png(planners, title))
     return paths

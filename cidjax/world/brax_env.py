@@ -95,14 +95,6 @@ class DrivingRewards:
     timeout: float = 0.0
 
 
-def _nearest_exo(obs: Observation, max_exo: int) -> jax.Array:
-    """int32[max_exo] indices of the nearest valid exo-vehicles (padded with invalid ones)."""
-    dist = jnp.hypot(obs.x - obs.x[0], obs.y - obs.y[0])
-    dist = jnp.where(obs.valid, dist, jnp.inf).at[0].set(jnp.inf)
-    _, index = jax.lax.top_k(-dist, max_exo)
-    return index
-
-
 def observation_features(obs: Observation, max_exo: int) -> jax.Array:
     """f32[len(EGO_FEATURES) + max_exo * len(EXO_FEATURES)]: what the ego sees (the world's
     `Observation`, unbatched) as `DrivingEnv`'s observation vector."""
@@ -122,8 +114,8 @@ def observation_features(obs: Observation, max_exo: int) -> jax.Array:
             obs.ego_lateral_speed,
         ]
     ).astype(jnp.float32)
-    i = _nearest_exo(obs, max_exo)
-    valid = obs.valid[i] & (i != 0)
+    i = world_env.nearest_vehicle_indices(obs, max_exo + 1)[1:]
+    valid = obs.valid[i]
     exo = jnp.stack(
         [
             (obs.x[i] - x) / 50.0,
@@ -205,7 +197,7 @@ class DrivingEnv(Env):
             "success": zero,
             "lane_changes": zero,
         }
-        info = {"rng": k_next, "scenario_index": pick, "outcome": world.outcome}
+        info = {"rng": k_next, "scenario_index": pick}
         return State(world, self._features(world), zero, zero, metrics, info)
 
     def _features(self, world: WorldState) -> jax.Array:
@@ -271,7 +263,7 @@ class DrivingEnv(Env):
             "success": (ended & (new.outcome == Outcome.SUCCESS)).astype(jnp.float32),
             "lane_changes": lane_change.astype(jnp.float32),
         }
-        info = {**state.info, "rng": k_next, "outcome": new.outcome}
+        info = {**state.info, "rng": k_next}
         return state.replace(
             pipeline_state=new,
             obs=self._features(new),

@@ -158,6 +158,16 @@ def observe(state: WorldState) -> Observation:
     )
 
 
+def nearest_vehicle_indices(obs: Observation, count: int) -> jax.Array:
+    """int32[count]: the ego (index 0), then the `count - 1` nearest valid exo-vehicles by
+    centre distance, nearest first. With fewer valid vehicles the last slots hold invalid
+    ones (check `obs.valid`). The neighbourhood planners and RL observations look at."""
+    dist = jnp.hypot(obs.x - obs.x[0], obs.y - obs.y[0])
+    dist = jnp.where(obs.valid, dist, jnp.inf).at[0].set(-1.0)
+    _, index = jax.lax.top_k(-dist, count)
+    return index
+
+
 def _is_lon_erratic(style):
     return (style == Style.LONGITUDINALLY_ERRATIC) | (style == Style.BOTH_ERRATIC)
 

@@ -79,7 +79,7 @@ def test_episode_rewards_and_frozen_end(env, jitted):
         if float(state.done):
             break
     assert float(state.done) == 1.0
-    outcome = int(state.info["outcome"])
+    outcome = int(state.pipeline_state.outcome)
     terminal = {
         Outcome.COLLISION: env.rewards.collision,
         Outcome.SUCCESS: env.rewards.success,
