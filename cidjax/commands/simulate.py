@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from cidjax.commands import check_output_file
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -30,7 +32,6 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import sys
-    from pathlib import Path
 
     import jax
 
@@ -43,17 +44,9 @@ def run(args: argparse.Namespace) -> int:
     config = load_world_config(args.config) if args.config else default_world_config()
     if args.steps is not None and not 1 <= args.steps <= 100_000:
         raise ValueError(f"--steps must be in 1..100000, got {args.steps}")
-    for option, path, suffixes in (
-        ("--json", args.json, (".json",)),
-        ("--render", args.render, (".gif",)),
-        ("--strip", args.strip, (".png", ".pdf", ".svg")),
-    ):
-        if path is None:
-            continue
-        if Path(path).suffix.lower() not in suffixes:
-            raise ValueError(f"{option} must end in {' or '.join(suffixes)}, got {path!r}")
-        if not Path(path).resolve().parent.is_dir():
-            raise FileNotFoundError(f"{option}: directory of {path!r} does not exist")
+    check_output_file("--json", args.json, (".json",))
+    check_output_file("--render", args.render, (".gif",))
+    check_output_file("--strip", args.strip, (".png", ".pdf", ".svg"))
     params = scenarios.sample_scenario(args.scenario, args.seed, config)
     num_steps = args.steps if args.steps is not None else config.max_steps
     print(f"simulating {args.scenario} seed {args.seed} ({num_steps} steps)...", file=sys.stderr)

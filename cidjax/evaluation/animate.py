@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cidjax.world.types import EpisodeRecord
+from cidjax.world.types import EpisodeRecord, Outcome
 
 if TYPE_CHECKING:
     from cidjax.evaluation.runner import EpisodeTrace
@@ -46,7 +46,7 @@ def trace_to_record(trace: EpisodeTrace) -> tuple[EpisodeRecord, np.ndarray, np.
         action_executed=np.asarray(f.executed[cut]),
         ego_collision=np.asarray(f.ego_collision[cut]),
         exo_collision=np.asarray(f.exo_collision[cut]),
-        outcome=np.int32(0),
+        outcome=np.int32(Outcome[str(trace.record["outcome"]).upper()]),
         travel_time_s=np.float32(trace.record["travel_time_s"]),
     )
     return record, np.asarray(f.intent_probs[cut]), np.asarray(f.style_probs[cut])
@@ -58,25 +58,42 @@ def gif_name(record: dict) -> str:
     return f"{record['planner']}_{scenario}_ep{record['episode']:03d}_{record['outcome']}.gif"
 
 
+def write_episode_gif(path: Path | str, trace: EpisodeTrace, stride: int = 2) -> Path:
+    """Render one trace, with the planner's beliefs beside each exo-vehicle, to `path`
+    (an atomic write); returns the path."""
+    from cidjax.world import render
+
+    record, intent_p, style_p = trace_to_record(trace)
+    title = f"{trace.record['planner']} · {trace.record['scenario']} · {trace.record['outcome']}"
+    annotations = render.RenderAnnotations(intent_probs=intent_p, style_probs=style_p, title=title)
+    render.render_gif(record, path, annotations=annotations, stride=stride, progress=False)
+    return Path(path)
+
+
 def write_episode_gifs(
     out_dir: Path, traces: Sequence[EpisodeTrace], world_config: WorldConfig, stride: int = 2
 ) -> list[Path]:
     """Render each trace to `out_dir/gifs/<gif_name>` (atomic writes); returns the paths."""
-    from cidjax.world import render
-
     del world_config
     folder = Path(out_dir) / "gifs"
     folder.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for trace in traces:
-        record, intent_p, style_p = trace_to_record(trace)
-        title = (
-            f"{trace.record['planner']} · {trace.record['scenario']} · {trace.record['outcome']}"
-        )
-        annotations = render.RenderAnnotations(
-            intent_probs=intent_p, style_probs=style_p, title=title
-        )
-        path = folder / gif_name(trace.record)
-        render.render_gif(record, path, annotations=annotations, stride=stride, progress=False)
-        paths.append(path)
-    return paths
+    return [write_episode_gif(folder / gif_name(t.record), t, stride) for t in traces]
+
+
+def write_episode_json(path: Path | str, trace: EpisodeTrace) -> None:
+    """Write a trace's per-step record (`world.export.record_to_dict`), its episode record
+    under `meta` and the beliefs the planner saw (`intent_probs [T, V, 3]`,
+    `style_probs [T, V, 4]`) to `path` as JSON (an atomic write)."""
+    import json
+
+    from cidjax.io import atomic_write_text
+    from cidjax.world.export import record_to_dict
+
+    record, intent_p, style_p = trace_to_record(trace)
+    data = {
+        "meta": dict(trace.record),
+        **record_to_dict(record),
+        "intent_probs": np.round(intent_p.astype(np.float64), 4).tolist(),
+        "style_probs": np.round(style_p.astype(np.float64), 4).tolist(),
+    }
+    atomic_write_text(path, json.dumps(data), make_parents=False)

@@ -163,19 +163,52 @@ def run_planner(
     Returns the traces that `keep_trace(record)` asked for and timing figures
     (compile seconds, run seconds).
     """
-    planner = make_planner(name, **settings.overrides_for(name))
     pending = [e for e in range(settings.episodes) if not store.done(name, e)]
+    _, traces, timing = run_episodes(
+        name,
+        settings,
+        pending,
+        world_config,
+        classifiers,
+        progress=progress,
+        keep_trace=keep_trace,
+        on_batch=store.append,
+    )
+    return traces, timing
+
+
+def run_episodes(
+    name: str,
+    settings: EvalSettings,
+    episodes: Sequence[int],
+    world_config: WorldConfig,
+    classifiers,
+    progress: Callable[[int], None] | None = None,
+    keep_trace: Callable[[dict[str, Any]], bool] | None = None,
+    on_batch: Callable[[list[dict[str, Any]]], None] | None = None,
+) -> tuple[list[dict[str, Any]], list[EpisodeTrace], dict[str, float]]:
+    """Run episodes `episodes` of the run `settings` with planner `name`,
+    `settings.batch_size` at a time; `on_batch(records)` is called as each batch ends.
+
+    An episode's result depends only on (suite, seed, episode, planner, world), not on the
+    batch it ran in, so any one of them can be run again alone (`cidjax replay`).
+    Returns the records, the traces that `keep_trace(record)` asked for and timing
+    figures (compile seconds, run seconds).
+    """
+    planner = make_planner(name, **settings.overrides_for(name))
+    episodes = list(episodes)
+    all_records: list[dict[str, Any]] = []
     traces: list[EpisodeTrace] = []
     timing = {"compile_s": 0.0, "run_s": 0.0}
-    if not pending:
-        return traces, timing
+    if not episodes:
+        return all_records, traces, timing
     batch = settings.batch_size
     sharding = loop.batch_sharding(batch)
     compiled = None
     max_steps = world_config.max_steps
-    for start in range(0, len(pending), batch):
-        episodes = pending[start : start + batch]
-        padded = episodes + [episodes[-1]] * (batch - len(episodes))
+    for start in range(0, len(episodes), batch):
+        chunk_episodes = episodes[start : start + batch]
+        padded = chunk_episodes + [chunk_episodes[-1]] * (batch - len(chunk_episodes))
         seeds = [episode_seed(settings.seed, e) for e in padded]
         scenario = world_scenarios.sample_suite(settings.suite, seeds, world_config)
         keys = jnp.stack([episode_key(settings.seed, e) for e in padded])
@@ -221,7 +254,7 @@ def run_planner(
         frames = jax.tree.map(lambda *c: np.concatenate(c, axis=1), *chunks)
         labels = _scenario_labels(settings.suite, seeds)
         records = []
-        for i, episode in enumerate(episodes):
+        for i, episode in enumerate(chunk_episodes):
             outcome = int(final.world.outcome[i])
             record = {
                 "planner": name,
@@ -252,8 +285,10 @@ def run_planner(
                 )
             if progress:
                 progress(1)
-        store.append(records)
-    return traces, timing
+        all_records += records
+        if on_batch is not None:
+            on_batch(records)
+    return all_records, traces, timing
 
 
 def evaluate(

@@ -161,3 +161,49 @@ def test_episode_gif_with_beliefs(tmp_path):
     assert path.name == gif_name(traces[0].record)
     with Image.open(path) as gif:
         assert gif.n_frames == len(render.gif_steps(record, stride=2))
+
+
+def test_replay_reproduces_a_batched_episode(full_run, tmp_path, monkeypatch, capsys):
+    """Episode 1 ran second in a batch of 2; replayed alone it gives the same record, and
+    the command writes its GIF and per-step JSON."""
+    from PIL import Image
+
+    from cidjax.cli import main
+    from cidjax.evaluation import replay as replay_module
+    from cidjax.evaluation.animate import trace_to_record
+    from cidjax.world import render
+
+    replay = replay_module.replay_episode(full_run, "simmobility", 1, world_config=TINY_WORLD)
+    assert replay.stored is not None and replay.mismatches == ()
+    for field in replay_module.COMPARED_FIELDS:
+        assert replay.record[field] == replay.stored[field], field
+    assert replay.record["batch_size"] == 1 and replay.stored["batch_size"] == 2
+
+    monkeypatch.setattr(replay_module, "default_world_config", lambda: TINY_WORLD)
+    gif, trace = tmp_path / "ep.gif", tmp_path / "ep.json"
+    argv = ["replay", str(full_run), "--planner", "simmobility", "--episode", "1"]
+    assert main([*argv, "--gif", str(gif), "--json", str(trace)]) == 0
+    assert "matches the run's record" in capsys.readouterr().err
+    data = json.loads(trace.read_text())
+    assert data["meta"]["episode"] == 1 and data["meta"]["planner"] == "simmobility"
+    steps = data["meta"]["decisions"]
+    assert len(data["intent_probs"]) == len(data["style_probs"]) == steps
+    with Image.open(gif) as frames:
+        assert frames.n_frames == len(render.gif_steps(trace_to_record(replay.trace)[0]))
+
+
+def test_replay_bad_input(full_run, tmp_path, capsys):
+    from cidjax.cli import main
+    from cidjax.evaluation.replay import replay_episode
+
+    with pytest.raises(ValueError, match="planner 'cid' is not in the run.*reactive, simmobility"):
+        replay_episode(full_run, "cid", 0, world_config=TINY_WORLD)
+    with pytest.raises(ValueError, match=r"episode must be an integer in 0\.\.2.*got 3"):
+        replay_episode(full_run, "reactive", 3, world_config=TINY_WORLD)
+    with pytest.raises(FileNotFoundError, match="run.json does not exist"):
+        replay_episode(tmp_path, "reactive", 0, world_config=TINY_WORLD)
+    with pytest.raises(ValueError, match="different configuration.*world_config.*replay it with"):
+        replay_episode(full_run, "reactive", 0)
+    assert main(["replay", str(full_run), "--planner", "reactive", "--episode", "0",
+                 "--gif", str(tmp_path / "x.png")]) == 2  # fmt: skip
+    assert "--gif must end in .gif" in capsys.readouterr().err

@@ -1,0 +1,72 @@
+"""`cidjax replay`: simulate one episode of an evaluation again and animate it."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from cidjax.commands import check_output_file
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "replay",
+        help="run one episode of a `cidjax evaluate` folder again; GIF and per-step JSON",
+        description=(
+            "Simulate episode EPISODE of PLANNER from the evaluation folder RUN again, alone "
+            "(an episode does not depend on the batch it ran in), check that it reproduces "
+            "the run's record, and animate it with the beliefs the planner was given. The "
+            "GIF goes to RUN/gifs/ unless --gif names a file; --json writes the per-step "
+            "record and beliefs. Exit code 1 if the replay differs from the run's record."
+        ),
+    )
+    parser.add_argument("run", help="folder written by `cidjax evaluate --out`")
+    parser.add_argument("--planner", required=True, help="planner of the episode")
+    parser.add_argument("--episode", type=int, required=True, help="episode index in the run")
+    parser.add_argument("--gif", metavar="FILE.gif", help="where to write the animation")
+    parser.add_argument("--no-gif", action="store_true", help="skip the animation")
+    parser.add_argument("--json", metavar="FILE.json", help="write the per-step record")
+    parser.add_argument("--stride", type=int, default=2, help="steps per GIF frame (>= 1)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.stride < 1:
+        raise ValueError(f"--stride must be >= 1, got {args.stride}")
+    check_output_file("--gif", args.gif, (".gif",))
+    check_output_file("--json", args.json, (".json",))
+
+    from cidjax.evaluation.animate import gif_name, write_episode_gif, write_episode_json
+    from cidjax.evaluation.replay import COMPARED_FIELDS, replay_episode
+
+    print(f"replaying {args.planner} episode {args.episode} of {args.run} ...", file=sys.stderr)
+    replay = replay_episode(args.run, args.planner, args.episode)
+    record = replay.record
+    print(
+        f"{record['planner']} episode {record['episode']} ({record['scenario']}, scenario seed "
+        f"{record['scenario_seed']}): {record['outcome']}, travel time "
+        f"{record['travel_time_s']:.2f} s, {record['decisions']} decisions, "
+        f"{record['lane_changes']} lane changes"
+    )
+    if args.json:
+        write_episode_json(args.json, replay.trace)
+        print(f"wrote {args.json}", file=sys.stderr)
+    if not args.no_gif:
+        path = args.gif or Path(args.run) / "gifs" / gif_name(record)
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        write_episode_gif(path, replay.trace, stride=args.stride)
+        print(f"wrote {path}", file=sys.stderr)
+    if replay.stored is None:
+        print("the run has no record of this episode yet; nothing to compare", file=sys.stderr)
+    elif replay.mismatches:
+        for field in replay.mismatches:
+            print(
+                f"differs from the run's record in {field}: run {replay.stored.get(field)!r}, "
+                f"replay {record.get(field)!r}",
+                file=sys.stderr,
+            )
+        return 1
+    else:
+        print(f"matches the run's record ({', '.join(COMPARED_FIELDS)})", file=sys.stderr)
+    return 0

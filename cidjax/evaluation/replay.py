@@ -1,0 +1,142 @@
+"""Run one episode of an evaluation again, alone, to look at it.
+
+An episode's result depends only on (suite, seed, episode, planner settings, world,
+classifier weights), not on the batch it ran in, so any episode of a result folder can be
+simulated again with batch size 1 and rendered, e.g. the one collision among a hundred.
+`replay_episode` rebuilds the run's settings from `DIR/run.json`, refuses when this code
+would not give the same episode (other planner settings, world or classifier weights),
+and compares the replay with the record in `DIR/episodes.jsonl`.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+from cidjax.evaluation.runner import (
+    EpisodeTrace,
+    EvalSettings,
+    fingerprint,
+    run_episodes,
+)
+from cidjax.evaluation.store import (
+    EPISODES_FILE,
+    RESUMABLE_KEYS,
+    RUN_FILE,
+    check_same_configuration,
+    read_episode_records,
+)
+from cidjax.world.config import WorldConfig, default_world_config
+
+COMPARED_FIELDS = (
+    "scenario",
+    "scenario_seed",
+    "outcome",
+    "travel_time_s",
+    "sim_time_s",
+    "decisions",
+    "lane_changes",
+    "mean_speed_mps",
+)
+"""Record fields a replay must reproduce (timing fields such as the latency may differ)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Replay:
+    """One replayed episode.
+
+    Attributes:
+      record: the replay's episode record (the fields of an `episodes.jsonl` line).
+      stored: the run's own record of the episode, or None if the run has not reached it.
+      trace: the replay's frames and beliefs, for `animate.write_episode_gif`.
+      mismatches: the `COMPARED_FIELDS` in which `record` and `stored` differ.
+    """
+
+    record: dict[str, Any]
+    stored: dict[str, Any] | None
+    trace: EpisodeTrace
+    mismatches: tuple[str, ...]
+
+
+def run_settings(run_dir: Path | str, planner: str) -> EvalSettings:
+    """The `EvalSettings` of the run in `run_dir` (its `run.json`), for planner `planner`
+    alone, batch size 1."""
+    run_dir = Path(run_dir)
+    run_path = run_dir / RUN_FILE
+    if not run_path.is_file():
+        raise FileNotFoundError(
+            f"{run_path} does not exist; pass a folder written by `cidjax evaluate --out`"
+        )
+    run = json.loads(run_path.read_text())
+    if planner not in run["planners"]:
+        raise ValueError(
+            f"planner {planner!r} is not in the run {run_dir}; it ran: {', '.join(run['planners'])}"
+        )
+    overrides = {}
+    for key, text in run.get("planner_overrides", {}).get(planner, {}).items():
+        try:
+            overrides[key] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            raise ValueError(
+                f"{run_path}: override {planner}.{key} = {text} is not a Python literal"
+            ) from None
+    return EvalSettings(
+        suite=run["suite"],
+        planners=(planner,),
+        episodes=run["episodes"],
+        seed=run["seed"],
+        out_dir=str(run_dir),
+        batch_size=1,
+        planner_overrides=((planner, tuple(sorted(overrides.items()))),) if overrides else (),
+        gifs=False,
+    )
+
+
+def replay_episode(
+    run_dir: Path | str,
+    planner: str,
+    episode: int,
+    world_config: WorldConfig | None = None,
+    classifiers=None,
+) -> Replay:
+    """Simulate episode `episode` of planner `planner` of the run in `run_dir` again.
+
+    `world_config` and `classifiers` default to what `cidjax evaluate` uses (the default
+    world, the shipped classifiers); they must be the run's, or a ValueError says which
+    part of the configuration differs. Nothing in `run_dir` is written.
+    """
+    from cidjax.inference.online import load_default_classifiers
+
+    settings = run_settings(run_dir, planner)
+    if isinstance(episode, bool) or int(episode) != episode or not 0 <= episode < settings.episodes:
+        raise ValueError(
+            f"episode must be an integer in 0..{settings.episodes - 1} (the run has "
+            f"{settings.episodes} episodes per planner), got {episode!r}"
+        )
+    world_config = world_config or default_world_config()
+    classifiers = classifiers if classifiers is not None else load_default_classifiers()
+    run = json.loads((Path(run_dir) / RUN_FILE).read_text())
+    own_overrides = run.get("planner_overrides", {})
+    run["planner_overrides"] = {p: v for p, v in own_overrides.items() if p == planner}
+    check_same_configuration(
+        run,
+        fingerprint(settings, world_config, classifiers),
+        RESUMABLE_KEYS,
+        f"run folder {run_dir}",
+        hint="replay it with the code, world and classifiers that wrote it",
+    )
+    records, traces, _ = run_episodes(
+        planner, settings, [int(episode)], world_config, classifiers, keep_trace=lambda r: True
+    )
+    episodes_path = Path(run_dir) / EPISODES_FILE
+    stored = None
+    if episodes_path.exists():
+        stored = read_episode_records(episodes_path).get((planner, int(episode)))
+    record = records[0]
+    mismatches = ()
+    if stored is not None:
+        mismatches = tuple(f for f in COMPARED_FIELDS if record.get(f) != stored.get(f))
+    return Replay(record=record, stored=stored, trace=traces[0], mismatches=mismatches)
