@@ -297,6 +297,27 @@ def reward(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple[jax.A
     return lane_term + speed_term + collision_term, jnp.any(hit)
 
 
+def arrival_lane_value(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Array:
+    """Discounted lane term (f32[], <= 0) of the value horizon left after the ego reaches
+    `goal_x` in `state`: the lane it arrives in is its lane for good.
+
+    Without it, reaching the goal ends the lane term, and a lane change away from the
+    destination lane a few metres before the goal costs only those few steps (seen: CID
+    missed its destination once in 90 adversarial episodes, leaving the destination lane
+    9 m before the goal to pass a slow car). With it, arriving in the wrong lane costs as
+    much as driving on in it, and the upper bound (which assumes no more than that) stays
+    an upper bound. 0 in the destination lane.
+    """
+    road = params.road
+    d = road_lib.lanes_to_destination(road, state.y[0]).astype(jnp.float32)
+    d_max = jnp.maximum(road.num_lanes - 1, 1).astype(jnp.float32)
+    lane_term = -config.lane_weight * d / d_max * lane_term_factor(config, road, state.x[0])
+    steps_after = jnp.maximum(config.value_steps - state.depth, 0).astype(jnp.float32)
+    k = jnp.arange(1, config.value_steps + 1, dtype=jnp.float32)
+    discounted = jnp.sum(jnp.where(k <= steps_after, config.discount**k, 0.0))
+    return lane_term * discounted
+
+
 def collisions(params: CIDParams, state: CIDState) -> tuple[jax.Array, jax.Array]:
     """bool[V] ego-exo overlap and f32[V] centre distance m (`ego_overlaps` of `state`)."""
     return ego_overlaps(params, state.x, state.y, state.lat_speed, state.speed)
@@ -390,7 +411,8 @@ def step(
     With `use_proposal` the exo noise is drawn from the importance proposal q
     (`noise_shift`) and `weight_ratio` = p/q; otherwise from the model (ratio 1). With
     `noise=False` the step is the noise-free mean prediction (max-likelihood planner).
-    A terminal state stays put with reward 0.
+    A collision or reaching `goal_x` ends the episode; arriving in another lane than the
+    destination adds `arrival_lane_value`. A terminal state stays put with reward 0.
     """
     action = jnp.asarray(action, jnp.int32)
     state_a = state.replace(
@@ -428,7 +450,9 @@ def step(
         depth=state.depth + 1,
     )
     r, hit = reward(config, params, moved)
-    done = hit | (x[0] >= params.road.goal_x)
+    arrived = x[0] >= params.road.goal_x
+    r = r + jnp.where(arrived & ~hit, arrival_lane_value(config, params, moved), 0.0)
+    done = hit | arrived
     moved = moved.replace(terminal=done, collided=hit)
     next_state = jax.tree.map(lambda old, new: jnp.where(state.terminal, old, new), state, moved)
     return StepOutput(

@@ -189,6 +189,27 @@ def test_route_aware_lane_term():
         CIDConfig(route_lane_factor=1.5)
 
 
+def test_arriving_in_another_lane_keeps_its_lane_term():
+    """Reaching goal_x (450 m) ends the episode; arriving one lane off the destination
+    scores that lane's term for the rest of the value horizon, in the destination lane
+    nothing more. The upper bound stays above every rollout that arrives off it."""
+    key = jax.random.key(0)
+    tail = sum(CFG.discount**j for j in range(1, CFG.value_steps))  # depth 1 after the step
+    for ego_y, lanes_off in [(4.5, 1), (1.5, 0)]:
+        inputs = scene([(448.0, ego_y, 12.0), (400.0, 1.5, 6.0)], speed_limit=12.0)
+        params, root = _root(inputs)
+        out = model.step(CFG, params, key, root, Action.LANE_KEEP, noise=False)
+        assert bool(out.state.terminal) and float(out.state.x[0]) >= 450.0
+        plain, _ = model.reward(CFG, params, out.state)
+        np.testing.assert_allclose(out.reward, plain - 100.0 * lanes_off * tail, rtol=1e-5)
+    inputs = scene([(430.0, 4.5, 12.0), (400.0, 1.5, 6.0)], speed_limit=12.0)
+    params, root = _root(inputs)
+    keys = jax.random.split(jax.random.key(5), 16)
+    values, _ = jax.vmap(lambda k: model.rollout_value(CFG, params, k, root, CFG.depth))(keys)
+    assert float(jnp.max(values)) <= float(model.upper_bound(CFG, params, root)) + 1e-4
+    assert float(jnp.max(values)) < -100.0 * tail * CFG.discount**2  # it arrived off
+
+
 def test_upper_bound_is_above_rollouts_and_steps_are_deterministic():
     inputs = scene([(50.0, 4.5, 10.0), (70.0, 1.5, 8.0)], styles=[N, BOTH])
     params, root = _root(inputs)
