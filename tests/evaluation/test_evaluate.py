@@ -207,3 +207,14 @@ def test_replay_bad_input(full_run, tmp_path, capsys):
     assert main(["replay", str(full_run), "--planner", "reactive", "--episode", "0",
                  "--gif", str(tmp_path / "x.png")]) == 2  # fmt: skip
     assert "--gif must end in .gif" in capsys.readouterr().err
+
+
+def test_replay_uses_the_runs_planner_overrides(tmp_path):
+    from cidjax.evaluation.replay import replay_episode, run_settings
+
+    overrides = (("reactive", (("desired_speed_factor", 0.8),)),)
+    settings = _settings(tmp_path, planners=("reactive",), episodes=1, planner_overrides=overrides)
+    evaluate(settings, world_config=TINY_WORLD, show_progress=False)
+    assert run_settings(tmp_path, "reactive").planner_overrides == overrides
+    replay = replay_episode(tmp_path, "reactive", 0, world_config=TINY_WORLD)
+    assert replay.stored is not None and replay.mismatches == ()
