@@ -160,14 +160,40 @@ def scenario_plot_png(
     return _png(fig)
 
 
+def _label_offsets(points: Sequence[tuple[float, float]], step_pt: float = 10.0) -> list[float]:
+    """Vertical offsets (points) for the labels of `points` (x, y in data units) so that
+    labels of nearby points stack instead of printing over each other: a label moves up
+    one `step_pt` while an earlier label sits at the same height within 12 % of the x
+    span and 6 % of the y span."""
+    if not points:
+        return []
+    xs, ys = zip(*points, strict=True)
+    x_span = max(max(xs) - min(xs), 1e-9)
+    y_span = max(max(ys) - min(ys), 0.05)
+    placed: list[tuple[float, float, float]] = []
+    offsets = []
+    for x, y in points:
+        dy = 5.0
+        while any(
+            abs(x - px) < 0.12 * x_span and abs(y - py) < 0.06 * y_span and pdy == dy
+            for px, py, pdy in placed
+        ):
+            dy += step_pt
+        placed.append((x, y, dy))
+        offsets.append(dy)
+    return offsets
+
+
 def tradeoff_plot_png(planners: Mapping[str, Mapping[str, Any]], title: str = "") -> bytes:
     """Collision rate (with its Wilson interval) against mean travel time, one point per
     planner: the safety/efficiency trade-off the paper argues. Returns PNG bytes."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=110)
-    for name, s in planners.items():
-        if s["travel_time_mean_s"] is None:
-            continue
+    shown = {n: s for n, s in planners.items() if s["travel_time_mean_s"] is not None}
+    label_dy = _label_offsets(
+        [(s["travel_time_mean_s"], s["collision_rate"]) for s in shown.values()]
+    )
+    for (name, s), dy in zip(shown.items(), label_dy, strict=True):
         rate = s["collision_rate"]
         low, high = s["collision_rate_ci"]
         t_low, t_high = s["travel_time_ci_s"]
@@ -184,7 +210,7 @@ def tradeoff_plot_png(planners: Mapping[str, Mapping[str, Any]], title: str = ""
             label=name,
         )
         ax.annotate(name, (s["travel_time_mean_s"], rate), textcoords="offset points",
-                    xytext=(5, 5), fontsize=8)  # fmt: skip
+                    xytext=(5, dy), fontsize=8)  # fmt: skip
     ax.set_xlabel("mean travel time of successful episodes (s)")
     ax.set_ylabel("collision rate (95% Wilson interval)")
     ax.set_ylim(bottom=-0.02)

@@ -172,3 +172,13 @@ def test_report_per_scenario_table_and_plot(tmp_path):
     summary = json.loads(paths["summary"].read_text())
     assert summary["per_scenario"]["adversarial/scenario-1"]["optimistic"]["collisions"] == 1
     assert paths["scenario_plot"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_tradeoff_labels_of_nearby_points_stack():
+    from cidjax.evaluation.report import _label_offsets
+
+    # cid and cid-despot 0.1 s apart at rate 0 stack; pessimistic far right and optimistic
+    # high up keep the default offset.
+    points = [(76.9, 0.0), (77.0, 0.0), (114.8, 0.0), (53.1, 0.36)]
+    assert _label_offsets(points) == [5.0, 15.0, 5.0, 5.0]
+    assert _label_offsets([]) == []
