@@ -274,6 +274,17 @@ def lane_term_factor(config: CIDConfig, road: road_lib.Road, ego_x: jax.Array) -
     return jnp.where(near_goal, 1.0, config.route_lane_factor).astype(jnp.float32)
 
 
+def lane_term(
+    config: CIDConfig, road: road_lib.Road, ego_x: jax.Array, ego_y: jax.Array
+) -> jax.Array:
+    """The reward's lane term (f32[], <= 0) of an ego at (`ego_x`, `ego_y`) m:
+    -lane_weight d / d_max (d: lanes to the destination lane, d_max = num_lanes - 1, at
+    least 1), times `lane_term_factor`."""
+    d = road_lib.lanes_to_destination(road, ego_y).astype(jnp.float32)
+    d_max = jnp.maximum(road.num_lanes - 1, 1).astype(jnp.float32)
+    return -config.lane_weight * d / d_max * lane_term_factor(config, road, ego_x)
+
+
 def reward(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple[jax.Array, jax.Array]:
     """Paper IV-B-5 reward of the ego in `state` and whether it is in collision.
 
@@ -287,14 +298,12 @@ def reward(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple[jax.A
     Returns: (f32[] reward, bool[] collided).
     """
     road = params.road
-    d = road_lib.lanes_to_destination(road, state.y[0]).astype(jnp.float32)
-    d_max = jnp.maximum(road.num_lanes - 1, 1).astype(jnp.float32)
-    lane_term = -config.lane_weight * d / d_max * lane_term_factor(config, road, state.x[0])
+    lane = lane_term(config, road, state.x[0], state.y[0])
     v_max = road.speed_limit
     speed_term = config.speed_weight * (state.speed[0] - v_max) / v_max
     hit, distance = collisions(params, state)
     collision_term = -config.collision_weight * collision_penalty(config, hit, distance)
-    return lane_term + speed_term + collision_term, jnp.any(hit)
+    return lane + speed_term + collision_term, jnp.any(hit)
 
 
 def arrival_lane_value(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Array:
@@ -308,14 +317,11 @@ def arrival_lane_value(config: CIDConfig, params: CIDParams, state: CIDState) ->
     much as driving on in it, and the upper bound (which assumes no more than that) stays
     an upper bound. 0 in the destination lane.
     """
-    road = params.road
-    d = road_lib.lanes_to_destination(road, state.y[0]).astype(jnp.float32)
-    d_max = jnp.maximum(road.num_lanes - 1, 1).astype(jnp.float32)
-    lane_term = -config.lane_weight * d / d_max * lane_term_factor(config, road, state.x[0])
+    lane = lane_term(config, params.road, state.x[0], state.y[0])
     steps_after = jnp.maximum(config.value_steps - state.depth, 0).astype(jnp.float32)
     k = jnp.arange(1, config.value_steps + 1, dtype=jnp.float32)
     discounted = jnp.sum(jnp.where(k <= steps_after, config.discount**k, 0.0))
-    return lane_term * discounted
+    return lane * discounted
 
 
 def collisions(params: CIDParams, state: CIDState) -> tuple[jax.Array, jax.Array]:
