@@ -38,7 +38,8 @@ def run(args: argparse.Namespace) -> int:
     check_output_file("--json", args.json, (".json",))
 
     from cidjax.evaluation.animate import gif_name, write_episode_gif, write_episode_json
-    from cidjax.evaluation.replay import COMPARED_FIELDS, replay_episode
+    from cidjax.evaluation.replay import replay_episode
+    from cidjax.evaluation.store import MEASURED_KEYS
 
     print(f"replaying {args.planner} episode {args.episode} of {args.run} ...", file=sys.stderr)
     replay = replay_episode(args.run, args.planner, args.episode)
@@ -68,5 +69,8 @@ def run(args: argparse.Namespace) -> int:
             )
         return 1
     else:
-        print(f"matches the run's record ({', '.join(COMPARED_FIELDS)})", file=sys.stderr)
+        print(
+            f"matches the run's record (every field but {', '.join(MEASURED_KEYS)})",
+            file=sys.stderr,
+        )
     return 0

@@ -14,7 +14,6 @@ from cidjax.world.types import EpisodeRecord, Outcome
 
 if TYPE_CHECKING:
     from cidjax.evaluation.runner import EpisodeTrace
-    from cidjax.world.config import WorldConfig
 
 
 def trace_to_record(trace: EpisodeTrace) -> tuple[EpisodeRecord, np.ndarray, np.ndarray]:
@@ -71,29 +70,20 @@ def write_episode_gif(path: Path | str, trace: EpisodeTrace, stride: int = 2) ->
 
 
 def write_episode_gifs(
-    out_dir: Path, traces: Sequence[EpisodeTrace], world_config: WorldConfig, stride: int = 2
+    out_dir: Path, traces: Sequence[EpisodeTrace], stride: int = 2
 ) -> list[Path]:
     """Render each trace to `out_dir/gifs/<gif_name>` (atomic writes); returns the paths."""
-    del world_config
     folder = Path(out_dir) / "gifs"
     folder.mkdir(parents=True, exist_ok=True)
     return [write_episode_gif(folder / gif_name(t.record), t, stride) for t in traces]
 
 
 def write_episode_json(path: Path | str, trace: EpisodeTrace) -> None:
-    """Write a trace's per-step record (`world.export.record_to_dict`), its episode record
-    under `meta` and the beliefs the planner saw (`intent_probs [T, V, 3]`,
+    """Write a trace's per-step record (`world.export.write_record_json`), its episode
+    record under `meta` and the beliefs the planner saw (`intent_probs [T, V, 3]`,
     `style_probs [T, V, 4]`) to `path` as JSON (an atomic write)."""
-    import json
-
-    from cidjax.io import atomic_write_text
-    from cidjax.world.export import record_to_dict
+    from cidjax.world.export import write_record_json
 
     record, intent_p, style_p = trace_to_record(trace)
-    data = {
-        "meta": dict(trace.record),
-        **record_to_dict(record),
-        "intent_probs": np.round(intent_p.astype(np.float64), 4).tolist(),
-        "style_probs": np.round(style_p.astype(np.float64), 4).tolist(),
-    }
-    atomic_write_text(path, json.dumps(data), make_parents=False)
+    beliefs = {"intent_probs": intent_p, "style_probs": style_p}
+    write_record_json(record, path, meta=trace.record, arrays=beliefs)

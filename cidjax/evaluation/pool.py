@@ -25,15 +25,13 @@ from cidjax.evaluation.store import (
     RESUMABLE_KEYS,
     RUN_FILE,
     check_same_configuration,
+    episode_result,
     read_episode_records,
 )
 from cidjax.io import atomic_write_json
 
 POOL_FILE = "pool.json"
 """Written into the pooled folder: the source runs and their seeds."""
-MEASURED_KEYS = ("decision_latency_ms", "batch_size")
-"""Record fields that are measurements or run settings, not results: they may differ
-between two runs of the same episode."""
 
 
 def _load_run(run_dir: Path) -> tuple[dict[str, Any], dict[tuple[str, int], dict[str, Any]]]:
@@ -56,10 +54,6 @@ def _restricted(
         PLANNER_SETTINGS_KEY: {p: settings[p] for p in settings if p in keep},
     }
     return fingerprint, {key: r for key, r in records.items() if key[0] in keep}
-
-
-def _result(record: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in record.items() if k not in MEASURED_KEYS}
 
 
 def paired_travel_times(
@@ -141,7 +135,7 @@ def pool_runs(
         seed = int(fingerprint["seed"])
         for (name, episode), record in records.items():
             key = (name, seed, episode)
-            if key in pooled and _result(pooled[key]) != _result(record):
+            if key in pooled and episode_result(pooled[key]) != episode_result(record):
                 raise ValueError(
                     f"pool: {origin[key]} and {d} disagree on {name}'s episode {episode} "
                     f"of seed {seed}; they cannot come from the same configuration"

@@ -27,21 +27,10 @@ from cidjax.evaluation.store import (
     RESUMABLE_KEYS,
     RUN_FILE,
     check_same_configuration,
+    episode_result,
     read_episode_records,
 )
 from cidjax.world.config import WorldConfig, default_world_config
-
-COMPARED_FIELDS = (
-    "scenario",
-    "scenario_seed",
-    "outcome",
-    "travel_time_s",
-    "sim_time_s",
-    "decisions",
-    "lane_changes",
-    "mean_speed_mps",
-)
-"""Record fields a replay must reproduce (timing fields such as the latency may differ)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,7 +41,8 @@ class Replay:
       record: the replay's episode record (the fields of an `episodes.jsonl` line).
       stored: the run's own record of the episode, or None if the run has not reached it.
       trace: the replay's frames and beliefs, for `animate.write_episode_gif`.
-      mismatches: the `COMPARED_FIELDS` in which `record` and `stored` differ.
+      mismatches: the fields of `store.episode_result` in which `record` and
+        `stored` differ (sorted).
     """
 
     record: dict[str, Any]
@@ -61,16 +51,19 @@ class Replay:
     mismatches: tuple[str, ...]
 
 
-def run_settings(run_dir: Path | str, planner: str) -> EvalSettings:
-    """The `EvalSettings` of the run in `run_dir` (its `run.json`), for planner `planner`
-    alone, batch size 1."""
-    run_dir = Path(run_dir)
-    run_path = run_dir / RUN_FILE
+def read_run(run_dir: Path | str) -> dict[str, Any]:
+    """The `run.json` of an evaluation folder (FileNotFoundError naming it if absent)."""
+    run_path = Path(run_dir) / RUN_FILE
     if not run_path.is_file():
         raise FileNotFoundError(
             f"{run_path} does not exist; pass a folder written by `cidjax evaluate --out`"
         )
-    run = json.loads(run_path.read_text())
+    return json.loads(run_path.read_text())
+
+
+def run_settings(run: dict[str, Any], run_dir: Path | str, planner: str) -> EvalSettings:
+    """The `EvalSettings` of the run `run` (its `run.json`) in `run_dir`, for planner
+    `planner` alone, batch size 1."""
     if planner not in run["planners"]:
         raise ValueError(
             f"planner {planner!r} is not in the run {run_dir}; it ran: {', '.join(run['planners'])}"
@@ -81,7 +74,8 @@ def run_settings(run_dir: Path | str, planner: str) -> EvalSettings:
             overrides[key] = ast.literal_eval(text)
         except (ValueError, SyntaxError):
             raise ValueError(
-                f"{run_path}: override {planner}.{key} = {text} is not a Python literal"
+                f"{Path(run_dir) / RUN_FILE}: override {planner}.{key} = {text} is not a "
+                "Python literal"
             ) from None
     return EvalSettings(
         suite=run["suite"],
@@ -110,7 +104,8 @@ def replay_episode(
     """
     from cidjax.inference.online import load_default_classifiers
 
-    settings = run_settings(run_dir, planner)
+    run = read_run(run_dir)
+    settings = run_settings(run, run_dir, planner)
     if isinstance(episode, bool) or int(episode) != episode or not 0 <= episode < settings.episodes:
         raise ValueError(
             f"episode must be an integer in 0..{settings.episodes - 1} (the run has "
@@ -118,11 +113,9 @@ def replay_episode(
         )
     world_config = world_config or default_world_config()
     classifiers = classifiers if classifiers is not None else load_default_classifiers()
-    run = json.loads((Path(run_dir) / RUN_FILE).read_text())
-    own_overrides = run.get("planner_overrides", {})
-    run["planner_overrides"] = {p: v for p, v in own_overrides.items() if p == planner}
+    own_overrides = {p: v for p, v in run.get("planner_overrides", {}).items() if p == planner}
     check_same_configuration(
-        run,
+        {**run, "planner_overrides": own_overrides},
         fingerprint(settings, world_config, classifiers),
         RESUMABLE_KEYS,
         f"run folder {run_dir}",
@@ -138,5 +131,8 @@ def replay_episode(
     record = records[0]
     mismatches = ()
     if stored is not None:
-        mismatches = tuple(f for f in COMPARED_FIELDS if record.get(f) != stored.get(f))
+        ours, theirs = episode_result(record), episode_result(stored)
+        mismatches = tuple(
+            sorted(f for f in ours.keys() | theirs.keys() if ours.get(f) != theirs.get(f))
+        )
     return Replay(record=record, stored=stored, trace=traces[0], mismatches=mismatches)

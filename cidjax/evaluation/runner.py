@@ -351,7 +351,7 @@ def evaluate(
     if settings.gifs and traces:
         from cidjax.evaluation.animate import write_episode_gifs
 
-        write_episode_gifs(Path(settings.out_dir), traces, world_config)
+        write_episode_gifs(Path(settings.out_dir), traces)
     return {
         **meta,
         "planners": summaries,

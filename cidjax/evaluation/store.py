@@ -31,6 +31,9 @@ RESUMABLE_KEYS = ("episodes", "planners")
 planners extend a run; everything else must match)."""
 PLANNER_SETTINGS_KEY = "planner_settings"
 """Fingerprint key of `{planner: settings}`; planners may be added, shared ones must agree."""
+MEASURED_KEYS = ("decision_latency_ms", "batch_size")
+"""Record fields that are measurements or run settings, not results: they may differ
+between two runs of the same episode (in a pool, or a replay)."""
 
 
 class EpisodeStore:
@@ -153,3 +156,8 @@ def read_episode_records(path: Path | str) -> dict[tuple[str, int], dict[str, An
             raise ValueError(f"{path}:{number} is not valid JSON") from None
         records[(record["planner"], int(record["episode"]))] = record
     return records
+
+
+def episode_result(record: Mapping[str, Any]) -> dict[str, Any]:
+    """A record without its `MEASURED_KEYS`: what two runs of one episode must share."""
+    return {k: v for k, v in record.items() if k not in MEASURED_KEYS}

@@ -42,16 +42,18 @@ def episode_summary(record: EpisodeRecord, label: str = "episode") -> str:
     )
 
 
+def _json_array(a) -> Any:
+    """An array as JSON-ready lists; floats rounded to 4 decimals."""
+    a = np.asarray(a)
+    if a.dtype.kind == "f":
+        return np.round(a.astype(np.float64), 4).tolist()
+    return a.tolist()
+
+
 def record_to_dict(record: EpisodeRecord) -> dict[str, Any]:
     """A JSON-ready dict: road, per-step arrays (lists), labels by name, outcome."""
     record = _unbatched(record)
-
-    def tolist(a):
-        a = np.asarray(a)
-        if a.dtype.kind == "f":
-            return np.round(a.astype(np.float64), 4).tolist()
-        return a.tolist()
-
+    tolist = _json_array
     road = {k: tolist(getattr(record.road, k)) for k in record.road.__dataclass_fields__}
     fields = [
         "time_s",
@@ -84,7 +86,11 @@ def record_to_dict(record: EpisodeRecord) -> dict[str, Any]:
     }
 
 
-def write_record_json(record: EpisodeRecord, path: str | os.PathLike, meta=None) -> None:
-    """Write `record_to_dict(record)` (plus `meta`) to `path` atomically."""
-    data = {"meta": dict(meta or {}), **record_to_dict(record)}
+def write_record_json(
+    record: EpisodeRecord, path: str | os.PathLike, meta=None, arrays=None
+) -> None:
+    """Write `record_to_dict(record)` (plus `meta`, and each of `arrays` {name: array}
+    under its name, converted like the record's arrays) to `path` atomically."""
+    extra = {name: _json_array(a) for name, a in dict(arrays or {}).items()}
+    data = {"meta": dict(meta or {}), **record_to_dict(record), **extra}
     atomic_write_text(path, json.dumps(data), make_parents=False)

@@ -157,7 +157,7 @@ def test_episode_gif_with_beliefs(tmp_path):
     steps = traces[0].record["decisions"]
     assert record.x.shape[0] == steps == intent_p.shape[0] == style_p.shape[0]
     assert abs(intent_p[:, 1:].sum(-1) - 1).max() < 1e-3  # beliefs the planner was given
-    (path,) = write_episode_gifs(tmp_path, traces, TINY_WORLD, stride=2)
+    (path,) = write_episode_gifs(tmp_path, traces, stride=2)
     assert path.name == gif_name(traces[0].record)
     with Image.open(path) as gif:
         assert gif.n_frames == len(render.gif_steps(record, stride=2))
@@ -171,12 +171,12 @@ def test_replay_reproduces_a_batched_episode(full_run, tmp_path, monkeypatch, ca
     from cidjax.cli import main
     from cidjax.evaluation import replay as replay_module
     from cidjax.evaluation.animate import trace_to_record
+    from cidjax.evaluation.store import episode_result
     from cidjax.world import render
 
     replay = replay_module.replay_episode(full_run, "simmobility", 1, world_config=TINY_WORLD)
     assert replay.stored is not None and replay.mismatches == ()
-    for field in replay_module.COMPARED_FIELDS:
-        assert replay.record[field] == replay.stored[field], field
+    assert episode_result(replay.record) == episode_result(replay.stored)
     assert replay.record["batch_size"] == 1 and replay.stored["batch_size"] == 2
 
     monkeypatch.setattr(replay_module, "default_world_config", lambda: TINY_WORLD)
@@ -210,11 +210,12 @@ def test_replay_bad_input(full_run, tmp_path, capsys):
 
 
 def test_replay_uses_the_runs_planner_overrides(tmp_path):
-    from cidjax.evaluation.replay import replay_episode, run_settings
+    from cidjax.evaluation.replay import read_run, replay_episode, run_settings
 
     overrides = (("reactive", (("desired_speed_factor", 0.8),)),)
     settings = _settings(tmp_path, planners=("reactive",), episodes=1, planner_overrides=overrides)
     evaluate(settings, world_config=TINY_WORLD, show_progress=False)
-    assert run_settings(tmp_path, "reactive").planner_overrides == overrides
+    run = read_run(tmp_path)
+    assert run_settings(run, tmp_path, "reactive").planner_overrides == overrides
     replay = replay_episode(tmp_path, "reactive", 0, world_config=TINY_WORLD)
     assert replay.stored is not None and replay.mismatches == ()
