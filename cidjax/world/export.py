@@ -53,8 +53,7 @@ def _json_array(a) -> Any:
 def record_to_dict(record: EpisodeRecord) -> dict[str, Any]:
     """A JSON-ready dict: road, per-step arrays (lists), labels by name, outcome."""
     record = _unbatched(record)
-    tolist = _json_array
-    road = {k: tolist(getattr(record.road, k)) for k in record.road.__dataclass_fields__}
+    road = {k: _json_array(getattr(record.road, k)) for k in record.road.__dataclass_fields__}
     fields = [
         "time_s",
         "x",
@@ -73,9 +72,9 @@ def record_to_dict(record: EpisodeRecord) -> dict[str, Any]:
     ]
     return {
         "road": road,
-        "length": tolist(record.length),
-        "width": tolist(record.width),
-        "steps": {name: tolist(getattr(record, name)) for name in fields},
+        "length": _json_array(record.length),
+        "width": _json_array(record.width),
+        "steps": {name: _json_array(getattr(record, name)) for name in fields},
         "outcome": Outcome(int(record.outcome)).name,
         "travel_time_s": float(record.travel_time_s),
         "labels": {
