@@ -644,12 +644,19 @@ def initial_state(
     style: jax.Array,
 ) -> CIDState:
     """A `CIDState` from observed kinematics (f32[V] each, hist f32[4, V]) and sampled
-    hidden intent/style (int32[V]). Exo target lanes = current lane + intent offset
-    (kept on the road); the ego's = `ego_target_lane_now`.
+    hidden intent/style (int32[V]). The ego's target lane is `ego_target_lane_now`.
+
+    An exo-vehicle's target lane is the nearest lane centre ahead of it in its intent's
+    direction: the world labels a lane change with its direction until the car reaches
+    the new lane's centre, so a car that has crossed into a lane but not yet reached its
+    centre is arriving there, not going on to the next lane (see docs/cid.md, "Exo
+    target lanes"). A target off the road keeps the current lane.
     """
     road = params.road
     lane = road_lib.lane_index(road, y)
-    target = lane + LANE_OFFSET[intent]
+    offset = LANE_OFFSET[intent]
+    arriving = offset * (y - road_lib.lane_center_y(road, lane)) < 0.0
+    target = jnp.where(arriving, lane, lane + offset)
     target = jnp.where(road_lib.lane_exists(road, target, x), target, lane)
     target = target.at[0].set(ego_target_lane_now)
     return CIDState(

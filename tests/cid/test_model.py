@@ -210,6 +210,26 @@ def test_arriving_in_another_lane_keeps_its_lane_term():
     assert float(jnp.max(values)) < -100.0 * tail * CFG.discount**2  # it arrived off
 
 
+def test_exo_target_lane_is_the_next_lane_centre_in_the_intent_direction():
+    """A car with a RIGHT intent that has crossed into lane 1 from lane 2 (above lane 1's
+    centre, 4.5 m) is arriving in lane 1; past that centre it is heading for lane 0.
+    LEFT mirrors it; a target off the road keeps the lane; KEEP keeps the lane."""
+    keep, left, right = 0, 1, 2
+    cases = [  # (exo y m, intent, expected target lane) on a 3-lane road
+        (5.1, right, 1),
+        (4.2, right, 0),
+        (3.9, left, 1),
+        (4.8, left, 2),
+        (7.9, left, 2),
+        (1.2, right, 0),
+        (5.1, keep, 1),
+    ]
+    for y, intent, expected in cases:
+        inputs = scene([(100.0, 1.5, 10.0), (120.0, y, 10.0)], num_lanes=3)
+        _, root = _root(inputs, intent=[0, intent])
+        assert int(root.target_lane[1]) == expected, (y, intent)
+
+
 def test_upper_bound_is_above_rollouts_and_steps_are_deterministic():
     inputs = scene([(50.0, 4.5, 10.0), (70.0, 1.5, 8.0)], styles=[N, BOTH])
     params, root = _root(inputs)
