@@ -36,6 +36,12 @@ LANE_OFFSET = jnp.array([0, 1, -1], jnp.int32)
 MAX_EXO_LATERAL_SPEED = 2.0
 """m/s, clip of an exo-vehicle's lateral speed estimated from its pose history."""
 
+ARRIVAL_MARGIN = 0.4
+"""m: an exo-vehicle less than this past its lane's centre, in its intent's direction,
+still counts as arriving in that lane. The world's cars overshoot the new lane's centre
+at the end of a lane change (64 normal episodes, 249 changes: median 0.16 m, 99th
+percentile 0.30 m) while the classifier still reports the change."""
+
 
 @struct.dataclass
 class CIDParams:
@@ -646,16 +652,16 @@ def initial_state(
     """A `CIDState` from observed kinematics (f32[V] each, hist f32[4, V]) and sampled
     hidden intent/style (int32[V]). The ego's target lane is `ego_target_lane_now`.
 
-    An exo-vehicle's target lane is the nearest lane centre ahead of it in its intent's
-    direction: the world labels a lane change with its direction until the car reaches
-    the new lane's centre, so a car that has crossed into a lane but not yet reached its
-    centre is arriving there, not going on to the next lane (see docs/cid.md, "Exo
-    target lanes"). A target off the road keeps the current lane.
+    An exo-vehicle's target lane is the next lane centre in its intent's direction: the
+    world labels a lane change with its direction until the car settles in the new lane,
+    so a car that has crossed into a lane and is not yet `ARRIVAL_MARGIN` past its centre
+    is arriving there, not going on to the next lane (docs/cid.md, "Exo target lanes").
+    A target off the road keeps the current lane.
     """
     road = params.road
     lane = road_lib.lane_index(road, y)
     offset = LANE_OFFSET[intent]
-    arriving = offset * (y - road_lib.lane_center_y(road, lane)) < 0.0
+    arriving = offset * (y - road_lib.lane_center_y(road, lane)) < ARRIVAL_MARGIN
     target = jnp.where(arriving, lane, lane + offset)
     target = jnp.where(road_lib.lane_exists(road, target, x), target, lane)
     target = target.at[0].set(ego_target_lane_now)

@@ -212,14 +212,17 @@ def test_arriving_in_another_lane_keeps_its_lane_term():
 
 def test_exo_target_lane_is_the_next_lane_centre_in_the_intent_direction():
     """A car with a RIGHT intent that has crossed into lane 1 from lane 2 (above lane 1's
-    centre, 4.5 m) is arriving in lane 1; past that centre it is heading for lane 0.
-    LEFT mirrors it; a target off the road keeps the lane; KEEP keeps the lane."""
+    centre, 4.5 m) is arriving in lane 1, and so is one overshooting that centre by less
+    than ARRIVAL_MARGIN (0.4 m); farther past it, it is heading for lane 0. LEFT mirrors
+    it; a target off the road keeps the lane; KEEP keeps the lane."""
     keep, left, right = 0, 1, 2
     cases = [  # (exo y m, intent, expected target lane) on a 3-lane road
         (5.1, right, 1),
-        (4.2, right, 0),
+        (4.2, right, 1),
+        (4.0, right, 0),
         (3.9, left, 1),
-        (4.8, left, 2),
+        (4.8, left, 1),
+        (5.0, left, 2),
         (7.9, left, 2),
         (1.2, right, 0),
         (5.1, keep, 1),
