@@ -10,7 +10,7 @@ import pytest
 from cidjax import trajectory
 from cidjax.cid import belief, model
 from cidjax.cid.config import CIDConfig, config_from_dict, load_config
-from cidjax.types import STEP_SECONDS, Action
+from cidjax.types import STEP_SECONDS, Action, Intent
 
 from .scenes import scene
 
@@ -215,7 +215,7 @@ def test_exo_target_lane_is_the_next_lane_centre_in_the_intent_direction():
     centre, 4.5 m) is arriving in lane 1, and so is one overshooting that centre by less
     than ARRIVAL_MARGIN (0.4 m); farther past it, it is heading for lane 0. LEFT mirrors
     it; a target off the road keeps the lane; KEEP keeps the lane."""
-    keep, left, right = 0, 1, 2
+    keep, left, right = Intent.LANE_KEEP, Intent.LEFT_LANE_CHANGE, Intent.RIGHT_LANE_CHANGE
     cases = [  # (exo y m, intent, expected target lane) on a 3-lane road
         (5.1, right, 1),
         (4.2, right, 1),
@@ -229,7 +229,7 @@ def test_exo_target_lane_is_the_next_lane_centre_in_the_intent_direction():
     ]
     for y, intent, expected in cases:
         inputs = scene([(100.0, 1.5, 10.0), (120.0, y, 10.0)], num_lanes=3)
-        _, root = _root(inputs, intent=[0, intent])
+        _, root = _root(inputs, intent=[Intent.LANE_KEEP, intent])
         assert int(root.target_lane[1]) == expected, (y, intent)
 
 
