@@ -661,7 +661,7 @@ def initial_state(
     road = params.road
     lane = road_lib.lane_index(road, y)
     offset = LANE_OFFSET[intent]
-    arriving = offset * (y - road_lib.lane_center_y(road, lane)) < ARRIVAL_MARGIN
+    arriving = offset * road_lib.distance_to_lane_center(road, y) < ARRIVAL_MARGIN
     target = jnp.where(arriving, lane, lane + offset)
     target = jnp.where(road_lib.lane_exists(road, target, x), target, lane)
     target = target.at[0].set(ego_target_lane_now)
