@@ -21,6 +21,7 @@ CONFIG_KEYS = {
     "gifs": bool,
     "planner_overrides": dict,
     "batch_mode": str,
+    "world": str,
 }
 
 
@@ -63,6 +64,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, help="seed of the run (same seed, same table)")
     parser.add_argument("--out", help="output folder")
     parser.add_argument("--batch-size", type=int, help="episodes run at once")
+    parser.add_argument(
+        "--world",
+        metavar="WORLD.yaml",
+        help="world config the episodes run in (default: the shipped configs/world/default.yaml)",
+    )
     parser.add_argument("--no-gifs", action="store_true", help="skip the animated GIFs")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -101,12 +107,21 @@ def settings_from_args(args: argparse.Namespace):
     )
 
 
+def world_from_args(args: argparse.Namespace):
+    """The `WorldConfig` of `--world`, else of the config's `world` key, else None (the
+    shipped world). A relative path is taken from the current folder, like `out`."""
+    from cidjax.world.config import load_world_config
+
+    path = args.world or load_eval_config(args.config).get("world")
+    return load_world_config(path) if path else None
+
+
 def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.report import report_markdown
     from cidjax.evaluation.runner import evaluate
 
     settings = settings_from_args(args)
-    summary = evaluate(settings, show_progress=not args.quiet)
+    summary = evaluate(settings, world_config=world_from_args(args), show_progress=not args.quiet)
     title = f"{settings.suite} suite, seed {settings.seed}"
     print(report_markdown(summary["planners"], title, summary["per_scenario"]))
     names = ", ".join(Path(path).name for path in summary["paths"].values())

@@ -26,11 +26,12 @@ from cidjax.evaluation.store import (
     EPISODES_FILE,
     RESUMABLE_KEYS,
     RUN_FILE,
+    WORLD_FILE,
     check_same_configuration,
     episode_result,
     read_episode_records,
 )
-from cidjax.world.config import WorldConfig, default_world_config
+from cidjax.world.config import WorldConfig, default_world_config, load_world_config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,6 +60,13 @@ def read_run(run_dir: Path | str) -> dict[str, Any]:
             f"{run_path} does not exist; pass a folder written by `cidjax evaluate --out`"
         )
     return json.loads(run_path.read_text())
+
+
+def run_world_config(run_dir: Path | str) -> WorldConfig:
+    """The world an evaluation folder ran in: its `world.yaml`, or the shipped default
+    world for folders written before runs saved it."""
+    path = Path(run_dir) / WORLD_FILE
+    return load_world_config(path) if path.is_file() else default_world_config()
 
 
 def run_settings(run: dict[str, Any], run_dir: Path | str, planner: str) -> EvalSettings:
@@ -98,9 +106,10 @@ def replay_episode(
 ) -> Replay:
     """Simulate episode `episode` of planner `planner` of the run in `run_dir` again.
 
-    `world_config` and `classifiers` default to what `cidjax evaluate` uses (the default
-    world, the shipped classifiers); they must be the run's, or a ValueError says which
-    part of the configuration differs. Nothing in `run_dir` is written.
+    `world_config` defaults to the run's `world.yaml` (the shipped world for folders
+    without one) and `classifiers` to the shipped ones; they must be the run's, or a
+    ValueError says which part of the configuration differs. Nothing in `run_dir` is
+    written.
     """
     from cidjax.inference.online import load_default_classifiers
 
@@ -111,7 +120,7 @@ def replay_episode(
             f"episode must be an integer in 0..{settings.episodes - 1} (the run has "
             f"{settings.episodes} episodes per planner), got {episode!r}"
         )
-    world_config = world_config or default_world_config()
+    world_config = world_config or run_world_config(run_dir)
     classifiers = classifiers if classifiers is not None else load_default_classifiers()
     own_overrides = {p: v for p, v in run.get("planner_overrides", {}).items() if p == planner}
     check_same_configuration(

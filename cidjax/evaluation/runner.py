@@ -25,10 +25,10 @@ from cidjax import __version__
 from cidjax.evaluation import loop
 from cidjax.evaluation.metrics import summarize_by_scenario, summarize_planner
 from cidjax.evaluation.report import write_report
-from cidjax.evaluation.store import EpisodeStore
+from cidjax.evaluation.store import WORLD_FILE, EpisodeStore
 from cidjax.planning import make_planner, planner_names
 from cidjax.world import scenarios as world_scenarios
-from cidjax.world.config import WorldConfig, default_world_config
+from cidjax.world.config import WorldConfig, default_world_config, save_world_config
 from cidjax.world.types import Outcome
 
 SUITES = ("adversarial", "normal", *(f"scenario-{i}" for i in range(1, 6)))
@@ -299,7 +299,8 @@ def evaluate(
 ) -> dict[str, Any]:
     """Evaluate `settings.planners` on `settings.suite` and write the report files.
 
-    Returns the summary (the content of `summary.json`).
+    `world_config` defaults to the shipped world; the one used is saved as
+    `DIR/world.yaml`. Returns the summary (the content of `summary.json`).
     """
     from tqdm.auto import tqdm
 
@@ -310,6 +311,7 @@ def evaluate(
     planners = list(settings.planners) or planner_names()
     settings = dataclasses.replace(settings, planners=tuple(planners))
     store = EpisodeStore(settings.out_dir, fingerprint(settings, world_config, classifiers))
+    save_world_config(world_config, store.out_dir / WORLD_FILE)
     gif_wanted = _gif_chooser(settings) if settings.gifs else None
     traces: list[EpisodeTrace] = []
     timings = {}

@@ -6,6 +6,9 @@ Layout of `DIR`:
   episodes, package version). A later run into the same folder must have the same
   configuration except for the episode count and planner list, or it is refused,
   so results of different configurations are never mixed.
+- `world.yaml`: the world config the episodes ran in (a `cidjax.world` config file), so
+  that `cidjax replay` rebuilds the run's world without being told. Folders written
+  before it existed ran in the shipped default world.
 - `episodes.jsonl`: one JSON object per finished episode, appended and flushed as each
   batch finishes, so an interrupted run loses at most the batch in flight and resumes
   where it stopped.
@@ -25,6 +28,7 @@ from cidjax.io import atomic_write_json, atomic_write_text
 
 RUN_FILE = "run.json"
 EPISODES_FILE = "episodes.jsonl"
+WORLD_FILE = "world.yaml"
 
 RESUMABLE_KEYS = ("episodes", "planners")
 """Fingerprint keys that may differ between runs into one folder (more episodes, more

@@ -10,7 +10,7 @@ import textwrap
 import pytest
 
 from cidjax.evaluation.runner import EvalSettings, evaluate
-from cidjax.world.config import default_world_config
+from cidjax.world.config import default_world_config, load_world_config, save_world_config
 
 # Short episodes (they end by timeout) and the cheap planners keep this fast on 2 cores.
 TINY_WORLD = dataclasses.replace(default_world_config(), time_limit_s=6.0)
@@ -111,7 +111,7 @@ def test_four_host_devices_give_the_same_results(full_run, tmp_path):
         import jax
         assert len(jax.local_devices()) == 4, jax.local_devices()
         from cidjax.evaluation.runner import EvalSettings, evaluate
-        from cidjax.world.config import default_world_config
+        from cidjax.world.config import default_world_config, load_world_config, save_world_config
         world = dataclasses.replace(default_world_config(), time_limit_s=6.0)
         settings = EvalSettings(suite="adversarial", planners=("reactive",), episodes=3, seed=7,
             out_dir={str(tmp_path)!r}, batch_size=8, chunk_steps=8, gifs=False,
@@ -163,7 +163,7 @@ def test_episode_gif_with_beliefs(tmp_path):
         assert gif.n_frames == len(render.gif_steps(record, stride=2))
 
 
-def test_replay_reproduces_a_batched_episode(full_run, tmp_path, monkeypatch, capsys):
+def test_replay_reproduces_a_batched_episode(full_run, tmp_path, capsys):
     """Episode 1 ran second in a batch of 2; replayed alone it gives the same record, and
     the command writes its GIF and per-step JSON."""
     from PIL import Image
@@ -174,12 +174,13 @@ def test_replay_reproduces_a_batched_episode(full_run, tmp_path, monkeypatch, ca
     from cidjax.evaluation.store import episode_result
     from cidjax.world import render
 
-    replay = replay_module.replay_episode(full_run, "simmobility", 1, world_config=TINY_WORLD)
+    # The run saved its (non-default) world; replay rebuilds it from there.
+    assert load_world_config(full_run / "world.yaml") == TINY_WORLD
+    replay = replay_module.replay_episode(full_run, "simmobility", 1)
     assert replay.stored is not None and replay.mismatches == ()
     assert episode_result(replay.record) == episode_result(replay.stored)
     assert replay.record["batch_size"] == 1 and replay.stored["batch_size"] == 2
 
-    monkeypatch.setattr(replay_module, "default_world_config", lambda: TINY_WORLD)
     gif, trace = tmp_path / "ep.gif", tmp_path / "ep.json"
     argv = ["replay", str(full_run), "--planner", "simmobility", "--episode", "1"]
     assert main([*argv, "--gif", str(gif), "--json", str(trace)]) == 0
@@ -203,7 +204,7 @@ def test_replay_bad_input(full_run, tmp_path, capsys):
     with pytest.raises(FileNotFoundError, match="run.json does not exist"):
         replay_episode(tmp_path, "reactive", 0, world_config=TINY_WORLD)
     with pytest.raises(ValueError, match="different configuration.*world_config.*replay it with"):
-        replay_episode(full_run, "reactive", 0)
+        replay_episode(full_run, "reactive", 0, world_config=default_world_config())
     assert main(["replay", str(full_run), "--planner", "reactive", "--episode", "0",
                  "--gif", str(tmp_path / "x.png")]) == 2  # fmt: skip
     assert "--gif must end in .gif" in capsys.readouterr().err
@@ -219,3 +220,28 @@ def test_replay_uses_the_runs_planner_overrides(tmp_path):
     assert run_settings(run, tmp_path, "reactive").planner_overrides == overrides
     replay = replay_episode(tmp_path, "reactive", 0, world_config=TINY_WORLD)
     assert replay.stored is not None and replay.mismatches == ()
+
+
+def test_evaluation_config_keys_and_world(tmp_path):
+    """The evaluation YAML: unknown keys and wrong types name the key; `world` (or
+    `--world`, which wins) loads a world config file, a missing one is named."""
+    from cidjax.cli import build_parser
+    from cidjax.commands.evaluate import load_eval_config, world_from_args
+
+    def args_for(text, *flags):
+        config = tmp_path / "eval.yaml"
+        config.write_text(text)
+        return build_parser().parse_args(["evaluate", "--config", str(config), *flags])
+
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['wrld'\]; allowed: .*'world'"):
+        load_eval_config(args_for("wrld: x.yaml\n").config)
+    with pytest.raises(ValueError, match="world must be str, got 3"):
+        load_eval_config(args_for("world: 3\n").config)
+    with pytest.raises(FileNotFoundError, match="world config not found: .*missing.yaml"):
+        world_from_args(args_for(f"world: {tmp_path / 'missing.yaml'}\n"))
+    assert world_from_args(args_for("seed: 1\n")) is None
+    save_world_config(TINY_WORLD, tmp_path / "tiny.yaml")
+    assert world_from_args(args_for(f"world: {tmp_path / 'tiny.yaml'}\n")) == TINY_WORLD
+    tiny = str(tmp_path / "tiny.yaml")
+    flagged = args_for(f"world: {tmp_path / 'missing.yaml'}\n", "--world", tiny)
+    assert world_from_args(flagged) == TINY_WORLD
