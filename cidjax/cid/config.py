@@ -64,8 +64,9 @@ class CIDConfig:
     ego_d_safe: float = 8.0  # m, behind a normal driver (the world's ego.d_safe)
     ego_d_safe_lon_erratic: float = 8.0  # m added times P(longitudinally erratic)
     ego_d_safe_lat_erratic: float = 4.0  # m added times P(laterally erratic)
-    lateral_threat_probability: float = 0.5  # P(lat. erratic) above which a vehicle in an
-    # adjacent lane ahead counts as a leader of the ego (it may swerve in)
+    lateral_threat_probability: float = 0.5  # P(lat. erratic) from which a vehicle in an
+    # adjacent lane ahead counts as a leader of the ego (it may swerve in); beliefs reach
+    # exactly 1.0 in float32, so only a value above 1 turns the rule off
 
     # --- reward (paper IV-B-5) ---
     lane_weight: float = 100.0
@@ -154,10 +155,10 @@ class CIDConfig:
             raise ValueError(
                 f"CIDConfig.route_lane_distance must be >= 0 m, got {self.route_lane_distance!r}"
             )
-        if not 0.0 <= self.lateral_threat_probability <= 1.0:
+        if not self.lateral_threat_probability >= 0.0:
             raise ValueError(
-                "CIDConfig.lateral_threat_probability must be in [0, 1], "
-                f"got {self.lateral_threat_probability!r}"
+                "CIDConfig.lateral_threat_probability must be >= 0 (above 1: the rule is "
+                f"off), got {self.lateral_threat_probability!r}"
             )
         for name in ("exo_d_safe", "sigma_lon", "sigma_lat"):
             values = getattr(self, name)

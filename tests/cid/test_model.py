@@ -87,6 +87,20 @@ def test_ego_safe_distance_grows_with_believed_erratic_ness():
     assert speeds[0] > speeds[1] > speeds[3]
 
 
+def test_lateral_threat_rule_is_off_only_above_one():
+    """A slow car in the next lane believed laterally erratic with P = 1.0 (what the
+    filter's float32 beliefs reach) caps the ego's lane speed at its speed, also at the
+    threshold 1.0; only a threshold above 1 turns the rule off."""
+    inputs = scene([(50.0, 1.5, 10.0), (62.0, 4.5, 5.0)], styles=[N, LAT])
+    params, root = _root(inputs)
+    assert float(params.lat_erratic[1]) == 1.0
+    for threshold, expected in ((0.5, 5.0), (1.0, 5.0), (1.01, 13.0)):
+        cfg = dataclasses.replace(CFG, lateral_threat_probability=threshold)
+        assert float(model.lane_speed(cfg, params, root)) == pytest.approx(expected), threshold
+    with pytest.raises(ValueError, match="lateral_threat_probability must be >= 0"):
+        CIDConfig(lateral_threat_probability=-0.1)
+
+
 def test_reward_terms_match_the_paper():
     cfg = CFG
     # 3 lanes, destination lane 0, ego in lane 2 at 6 m/s, v_max 12: no collision.
