@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cidjax.commands import split_names
+
+if TYPE_CHECKING:
+    from cidjax.world.config import WorldConfig
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "evaluation" / "default.yaml"
 
@@ -107,7 +110,7 @@ def settings_from_args(args: argparse.Namespace):
     )
 
 
-def world_from_args(args: argparse.Namespace):
+def world_from_args(args: argparse.Namespace) -> WorldConfig | None:
     """The `WorldConfig` of `--world`, else of the config's `world` key, else None (the
     shipped world). A relative path is taken from the current folder, like `out`."""
     from cidjax.world.config import load_world_config
