@@ -77,11 +77,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def settings_from_args(args: argparse.Namespace):
-    """`EvalSettings` from the config file overridden by the flags."""
+def settings_from_args(args: argparse.Namespace, config: dict[str, Any]):
+    """`EvalSettings` from `config` (the `--config` file, `load_eval_config`) overridden
+    by the flags."""
     from cidjax.evaluation.runner import EvalSettings
 
-    config = load_eval_config(args.config)
+    config = dict(config)
     if args.suite is not None:
         config["suite"] = args.suite
     if args.planners is not None:
@@ -110,12 +111,12 @@ def settings_from_args(args: argparse.Namespace):
     )
 
 
-def world_from_args(args: argparse.Namespace) -> WorldConfig | None:
-    """The `WorldConfig` of `--world`, else of the config's `world` key, else None (the
+def world_from_args(args: argparse.Namespace, config: dict[str, Any]) -> WorldConfig | None:
+    """The `WorldConfig` of `--world`, else of `config`'s `world` key, else None (the
     shipped world). A relative path is taken from the current folder, like `out`."""
     from cidjax.world.config import load_world_config
 
-    path = args.world or load_eval_config(args.config).get("world")
+    path = args.world or config.get("world")
     return load_world_config(path) if path else None
 
 
@@ -123,8 +124,10 @@ def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.report import report_markdown
     from cidjax.evaluation.runner import evaluate
 
-    settings = settings_from_args(args)
-    summary = evaluate(settings, world_config=world_from_args(args), show_progress=not args.quiet)
+    config = load_eval_config(args.config)
+    settings = settings_from_args(args, config)
+    world_config = world_from_args(args, config)
+    summary = evaluate(settings, world_config=world_config, show_progress=not args.quiet)
     title = f"{settings.suite} suite, seed {settings.seed}"
     print(report_markdown(summary["planners"], title, summary["per_scenario"]))
     names = ", ".join(Path(path).name for path in summary["paths"].values())

@@ -111,7 +111,7 @@ def test_four_host_devices_give_the_same_results(full_run, tmp_path):
         import jax
         assert len(jax.local_devices()) == 4, jax.local_devices()
         from cidjax.evaluation.runner import EvalSettings, evaluate
-        from cidjax.world.config import default_world_config, load_world_config, save_world_config
+        from cidjax.world.config import default_world_config
         world = dataclasses.replace(default_world_config(), time_limit_s=6.0)
         settings = EvalSettings(suite="adversarial", planners=("reactive",), episodes=3, seed=7,
             out_dir={str(tmp_path)!r}, batch_size=8, chunk_steps=8, gifs=False,
@@ -171,11 +171,11 @@ def test_replay_reproduces_a_batched_episode(full_run, tmp_path, capsys):
     from cidjax.cli import main
     from cidjax.evaluation import replay as replay_module
     from cidjax.evaluation.animate import trace_to_record
-    from cidjax.evaluation.store import episode_result
+    from cidjax.evaluation.store import WORLD_FILE, episode_result
     from cidjax.world import render
 
     # The run saved its (non-default) world; replay rebuilds it from there.
-    assert load_world_config(full_run / "world.yaml") == TINY_WORLD
+    assert load_world_config(full_run / WORLD_FILE) == TINY_WORLD
     replay = replay_module.replay_episode(full_run, "simmobility", 1)
     assert replay.stored is not None and replay.mismatches == ()
     assert episode_result(replay.record) == episode_result(replay.stored)
@@ -233,15 +233,18 @@ def test_evaluation_config_keys_and_world(tmp_path):
         config.write_text(text)
         return build_parser().parse_args(["evaluate", "--config", str(config), *flags])
 
+    def world_for(text, *flags):
+        args = args_for(text, *flags)
+        return world_from_args(args, load_eval_config(args.config))
+
     with pytest.raises(ValueError, match=r"unknown key\(s\) \['wrld'\]; allowed: .*'world'"):
         load_eval_config(args_for("wrld: x.yaml\n").config)
     with pytest.raises(ValueError, match="world must be str, got 3"):
         load_eval_config(args_for("world: 3\n").config)
     with pytest.raises(FileNotFoundError, match="world config not found: .*missing.yaml"):
-        world_from_args(args_for(f"world: {tmp_path / 'missing.yaml'}\n"))
-    assert world_from_args(args_for("seed: 1\n")) is None
+        world_for(f"world: {tmp_path / 'missing.yaml'}\n")
+    assert world_for("seed: 1\n") is None
     save_world_config(TINY_WORLD, tmp_path / "tiny.yaml")
-    assert world_from_args(args_for(f"world: {tmp_path / 'tiny.yaml'}\n")) == TINY_WORLD
+    assert world_for(f"world: {tmp_path / 'tiny.yaml'}\n") == TINY_WORLD
     tiny = str(tmp_path / "tiny.yaml")
-    flagged = args_for(f"world: {tmp_path / 'missing.yaml'}\n", "--world", tiny)
-    assert world_from_args(flagged) == TINY_WORLD
+    assert world_for(f"world: {tmp_path / 'missing.yaml'}\n", "--world", tiny) == TINY_WORLD
