@@ -114,6 +114,20 @@ class _RockSample:
     def pack(self, x, y, rocks):
         return ((y * self.n + x) << self.k) | rocks
 
+    def checked_rock(self, action):
+        """int32: the rock a check action reads (clipped to a valid index otherwise)."""
+        return jnp.clip(action - SAMPLE - 1, 0, self.k - 1)
+
+    def sensor_efficiency(self, x, y, action):
+        """f32: P(the check `action` from cell (x, y) reads its rock right), 0.5 * (1 +
+        2^(-d / 20)) with d the Euclidean distance (cells) to the rock."""
+        ci = self.checked_rock(action)
+        d = jnp.sqrt(
+            (x.astype(jnp.float32) - self.rock_xy[ci, 0]) ** 2
+            + (y.astype(jnp.float32) - self.rock_xy[ci, 1]) ** 2
+        )
+        return 0.5 * (1.0 + jnp.exp2(-d / HALF_EFFICIENCY_DISTANCE))
+
     def _step_tables(self):
         """Per (cell, action): next cell, checked / sampled rock, exit flag (packed int32)
         and the rock-independent reward and sensor efficiency (f32[2]), read from
@@ -132,12 +146,7 @@ class _RockSample:
                 jnp.where(action > SAMPLE, action - SAMPLE - 1, -1),
             )
             reward = jnp.where(action == SAMPLE, jnp.where(rock >= 0, 0.0, -100.0), out.reward)
-            ci = jnp.clip(action - SAMPLE - 1, 0, k - 1)
-            d = jnp.sqrt(
-                (x.astype(jnp.float32) - self.rock_xy[ci, 0]) ** 2
-                + (y.astype(jnp.float32) - self.rock_xy[ci, 1]) ** 2
-            )
-            eff = 0.5 * (1.0 + jnp.exp2(-d / HALF_EFFICIENCY_DISTANCE))
+            eff = self.sensor_efficiency(x, y, action)
             word = (out.state >> k) | ((rock + 1) << 8) | (out.terminal.astype(jnp.int32) << 13)
             return word, jnp.stack([reward, eff])
 
@@ -185,12 +194,8 @@ class _RockSample:
             sample & (rock_here >= 0), rocks & ~(1 << jnp.maximum(rock_here, 0)), rocks
         )
         check = action > SAMPLE
-        ci = jnp.clip(action - SAMPLE - 1, 0, self.k - 1)
-        d = jnp.sqrt(
-            (x.astype(jnp.float32) - self.rock_xy[ci, 0]) ** 2
-            + (y.astype(jnp.float32) - self.rock_xy[ci, 1]) ** 2
-        )
-        eff = 0.5 * (1.0 + jnp.exp2(-d / HALF_EFFICIENCY_DISTANCE))
+        ci = self.checked_rock(action)
+        eff = self.sensor_efficiency(x, y, action)
         good = (rocks >> ci) & 1
         seen = jnp.where(u < eff, good, 1 - good)
         obs = jnp.where(check, seen, NONE).astype(jnp.int32)
@@ -201,12 +206,8 @@ class _RockSample:
     def obs_likelihood(self, s, action, obs):
         x, y, rocks = self.unpack(s)
         check = action > SAMPLE
-        ci = jnp.clip(action - SAMPLE - 1, 0, self.k - 1)
-        d = jnp.sqrt(
-            (x.astype(jnp.float32) - self.rock_xy[ci, 0]) ** 2
-            + (y.astype(jnp.float32) - self.rock_xy[ci, 1]) ** 2
-        )
-        eff = 0.5 * (1.0 + jnp.exp2(-d / HALF_EFFICIENCY_DISTANCE))
+        ci = self.checked_rock(action)
+        eff = self.sensor_efficiency(x, y, action)
         good = (rocks >> ci) & 1
         p_check = jnp.where(obs == good, eff, jnp.where(obs == 1 - good, 1.0 - eff, 0.0))
         return jnp.where(check, p_check, (obs == NONE).astype(jnp.float32)).astype(jnp.float32)
