@@ -17,22 +17,15 @@ def test_scenarios_lists_names_and_descriptions(capsys):
     assert "laterally erratic" in out
 
 
+def _simulate_scenario_2(path) -> int:
+    """`cidjax simulate` of scenario-2, seed 3, STEPS steps, written to `path`."""
+    args = ["simulate", "--scenario", "scenario-2", "--seed", "3", "--steps", str(STEPS)]
+    return main([*args, "--json", str(path)])
+
+
 def test_simulate_summary_and_json(tmp_path, capsys, config):
     path = tmp_path / "episode.json"
-    code = main(
-        [
-            "simulate",
-            "--scenario",
-            "scenario-2",
-            "--seed",
-            "3",
-            "--steps",
-            str(STEPS),
-            "--json",
-            str(path),
-        ]
-    )
-    assert code == 0
+    assert _simulate_scenario_2(path) == 0
     line = capsys.readouterr().out.strip().splitlines()[-1]
     assert line.startswith("scenario-2 seed 3:") and "travel time" in line
     data = json.loads(path.read_text())
@@ -43,19 +36,7 @@ def test_simulate_summary_and_json(tmp_path, capsys, config):
     assert not list(tmp_path.glob(".*tmp"))  # no temp file left behind
     # Same seed, same numbers.
     again = tmp_path / "again.json"
-    main(
-        [
-            "simulate",
-            "--scenario",
-            "scenario-2",
-            "--seed",
-            "3",
-            "--steps",
-            str(STEPS),
-            "--json",
-            str(again),
-        ]
-    )
+    _simulate_scenario_2(again)
     assert json.loads(again.read_text())["steps"] == data["steps"]
 
 
