@@ -39,7 +39,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--depth", type=int, default=90, help="search depth D (DESPOT: 90)")
     parser.add_argument("--nodes", type=int, default=16384, help="belief-node capacity N")
     parser.add_argument("--xi", type=float, default=0.95, help="gap constant (DESPOT: 0.95)")
-    parser.add_argument("--pruning-constant", type=float, default=0.0, help="lambda (DESPOT: 0)")
+    parser.add_argument(
+        "--pruning-constant",
+        type=float,
+        default=0.0,
+        help="lambda (DESPOT: 0; its Tag example: 0.01)",
+    )
     parser.add_argument("--max-steps", type=int, default=90, help="episode length limit")
     parser.add_argument(
         "--lockstep",
