@@ -990,15 +990,7 @@ def _expand(
     lam = params.pruning_constant
     depth = tree.depth[node]
     child_depth = depth + 1
-    # The node's scenarios: from the cache when it holds the node's parent (the usual
-    # case within a trial), else replayed from the root.
-    from_cache = (s.cache_node == tree.parent[node]) | (s.cache_node == node)
-    start = jnp.where(from_cache, tree.depth[s.cache_node], 0)
-    states0 = jax.tree_util.tree_map(
-        lambda c, r: jnp.where(from_cache, c, r), s.cache_states, s.root_states
-    )
-    w0 = jnp.where(from_cache, s.cache_weights, s.root_weights)
-    states, w, replay_steps, tree = _replay(model, params, s, node, start, states0, w0)
+    states, w, replay_steps = _cached_node_scenarios(model, params, s, node)
     member_count = jnp.sum(w > 0, dtype=jnp.int32)
     sizes = compaction_sizes(params)
     branches = [functools.partial(_expand_children, model, params, size) for size in sizes]
@@ -1087,17 +1079,42 @@ def _expand(
         num_expansions=jnp.where(ok, e + 1, e),
     )
     steps = jnp.where(go, a_num * member_count + roll_steps + replay_steps, 0)
+    s = s.replace(
+        tree=tree, exhausted=s.exhausted | exhausted, scenario_steps=s.scenario_steps + steps
+    )
+    return _with_cache(s, node, states, w, active)
+
+
+def _cached_node_scenarios(model: Model, params: SearchParams, s: SearchState, node):
+    """`node`'s scenarios (states, f32[K] weights) and the steps replayed to get them:
+    from the cache when it holds the node's parent (the usual case within a trial) or the
+    node itself, else replayed from the root."""
+    tree = s.tree
+    from_cache = (s.cache_node == tree.parent[node]) | (s.cache_node == node)
+    start = jnp.where(from_cache, tree.depth[s.cache_node], 0)
+    states0 = jax.tree_util.tree_map(
+        lambda c, r: jnp.where(from_cache, c, r), s.cache_states, s.root_states
+    )
+    w0 = jnp.where(from_cache, s.cache_weights, s.root_weights)
+    states, w, replay_steps, _ = _replay(model, params, s, node, start, states0, w0)
+    return states, w, replay_steps
+
+
+def _with_cache(s: SearchState, node, states, w, active: jax.Array | bool) -> SearchState:
+    """`s` with the scenario cache set to `node`'s scenarios (kept unless `active`)."""
     cache = (node.astype(jnp.int32), states, w)
     if active is not True:
         cache = _keep_unless(active, cache, (s.cache_node, s.cache_states, s.cache_weights))
-    return s.replace(
-        tree=tree,
-        exhausted=s.exhausted | exhausted,
-        scenario_steps=s.scenario_steps + steps,
-        cache_node=cache[0],
-        cache_states=cache[1],
-        cache_weights=cache[2],
-    )
+    return s.replace(cache_node=cache[0], cache_states=cache[1], cache_weights=cache[2])
+
+
+def _refresh_cache(
+    model: Model, params: SearchParams, s: SearchState, node, active: jax.Array | bool
+) -> SearchState:
+    """What `_expand` does to `s` when it does not expand: the cache takes `node`'s
+    scenarios (a replay from the cache, usually one step)."""
+    states, w, _ = _cached_node_scenarios(model, params, s, node)
+    return _with_cache(s, node, states, w, active)
 
 
 # Trials
@@ -1253,9 +1270,22 @@ def search_continue(
             )
             s = s.replace(tree=tree)
             w = w.replace(check=f, checked=w.checked | w.check)
+            # Walk on from the checked node (gap test, selection), so that an expansion it
+            # needs happens in this iteration and not in the next.
+            w = _walk(params, s.tree, w, s.exhausted, trial_limit)
         # 3. One expansion; a capacity stop ends the trial (backed up next iteration) and,
         # since no new trial can start, the search.
-        s = _expand(model, params, s, w.cur, w.pending & active, active)
+        go = w.pending & active
+        if lam > 0:
+            # Most iterations here are node visits without an expansion: skip its cost.
+            s = jax.lax.cond(
+                _any(params, go),
+                lambda s: _expand(model, params, s, w.cur, go, active),
+                lambda s: _refresh_cache(model, params, s, w.cur, active),
+                s,
+            )
+        else:
+            s = _expand(model, params, s, w.cur, go, active)
         stop = s.exhausted & w.pending
         w = w.replace(
             pending=f, ending=w.ending | stop, backup_at=jnp.where(stop, w.cur, w.backup_at)

@@ -1,6 +1,7 @@
 """An independent DESPOT for the tests: a pointer tree in plain Python, step by step as the
 C++ DESPOT (Ye et al., JAIR 2017; AdaCompNUS/despot, src/solver/despot.cpp) runs it, on
-the scenarios and random numbers of a cidjax search (lambda = 0: no ExploitBlockers).
+the scenarios and random numbers of a cidjax search, with DESPOT's regularisation
+(ExploitBlockers / FindBlocker) when lambda = `pruning_constant` > 0.
 
 The model's callbacks are the only shared code: every scenario step calls `model.step`
 (jitted over all K scenarios at once, one compiled shape) with the random number of
@@ -73,6 +74,7 @@ class ReferenceDespot:
         self._ub = jax.jit(jax.vmap(model.upper_bound))
         self.num_nodes = 1
         self.num_trials = 0
+        self.num_blocked = 0  # ExploitBlockers' prunings (lambda > 0)
         members = np.flatnonzero(self.weights > 0)
         states = np.asarray(states)
         self.root = VNode(members, states, 0, root_obs, None, float(self.weights[members].sum()))
@@ -160,10 +162,41 @@ class ReferenceDespot:
             self._update_q(q)
             v = q.parent
 
+    # DESPOT::FindBlocker: the first belief node up the path whose regularised utility
+    # bound is no better than its default policy.
+    def _find_blocker(self, v: VNode) -> VNode | None:
+        cur, count = v, 1
+        while cur is not None:
+            if cur.util - count * self.params.pruning_constant <= cur.default:
+                return cur
+            count += 1
+            cur = None if cur.parent is None else cur.parent.parent
+        return None
+
+    # DESPOT::ExploitBlockers: prune (bounds := default value) what a blocker dominates.
+    def _exploit_blockers(self, v: VNode) -> None:
+        if self.params.pruning_constant <= 0:
+            return
+        cur = v
+        while cur is not None:
+            blocker = self._find_blocker(cur)
+            if blocker is None:
+                return
+            if cur.parent is None or blocker is cur:
+                pruned = [cur]
+            else:
+                pruned = list(cur.parent.children.values())
+            for node in pruned:
+                node.lower = node.upper = node.util = node.default
+            self.num_blocked += 1
+            self._backup(cur)
+            cur = None if cur.parent is None else cur.parent.parent
+
     # DESPOT::Trial
     def _trial(self) -> VNode:
         cur = self.root
         while True:
+            self._exploit_blockers(cur)
             if cur.upper - cur.lower <= 0:
                 break
             if cur.children is None:

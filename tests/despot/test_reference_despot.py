@@ -1,6 +1,7 @@
 """The solver against an independent pointer-tree DESPOT (`despot_reference`): the same
 scenarios and random numbers must give the same tree, bound for bound, on Tag (DESPOT's
-MODE-MDP belief rollout and the per-scenario SHR rollout) and Tiger.
+MODE-MDP belief rollout and the per-scenario SHR rollout) and Tiger, with and without
+regularisation (lambda > 0: ExploitBlockers).
 
 Not RockSample: its check actions leave the state as it is, so their upper bounds are
 equal sums of the same values, grouped differently by the observation; which of them is
@@ -49,14 +50,25 @@ def _rollout(name, model, params, randoms):
 
 
 @pytest.mark.parametrize(
-    "name, k, trials, sim_len, seed",
-    [("tag", 32, 10, 20, 3), ("tag-shr", 32, 10, 20, 4), ("tiger", 32, 12, 20, 5)],
+    "name, k, trials, sim_len, seed, lam",
+    [
+        ("tag", 32, 10, 20, 3, 0.0),
+        ("tag-shr", 32, 10, 20, 4, 0.0),
+        ("tiger", 32, 12, 20, 5, 0.0),
+        ("tag", 32, 10, 20, 3, 0.5),  # 7 prunings by ExploitBlockers
+    ],
 )
-def test_search_is_the_reference_despot(name, k, trials, sim_len, seed):
+def test_search_is_the_reference_despot(name, k, trials, sim_len, seed, lam):
+    """lam > 0: DESPOT's regularisation, ExploitBlockers at every node visit of a trial."""
     problem = get_problem(name)
     model = problem.model
     params = SearchParams(
-        num_scenarios=k, max_depth=30, num_nodes=2048, num_trials=trials, max_policy_sim_len=sim_len
+        num_scenarios=k,
+        max_depth=30,
+        num_nodes=2048,
+        num_trials=trials,
+        max_policy_sim_len=sim_len,
+        pruning_constant=lam,
     )
     states, weights = _scenarios(problem, k, seed)
     out, s = SEARCH(jax.random.PRNGKey(seed + 2), model, params, states, weights)
@@ -65,6 +77,7 @@ def test_search_is_the_reference_despot(name, k, trials, sim_len, seed):
         _rollout(name, model, params, s.keys),
     )  # fmt: skip
     ref.run(trials)
+    assert (ref.num_blocked > 0) == (lam > 0)  # the regularised cases do prune
     assert int(out.num_trials) == ref.num_trials
     assert int(out.num_nodes) == ref.num_nodes
     assert int(out.num_expansions) > 3
@@ -74,7 +87,11 @@ def test_search_is_the_reference_despot(name, k, trials, sim_len, seed):
     q_lower, q_upper = ref.q_bounds()
     np.testing.assert_allclose(np.asarray(out.q_lower), q_lower, rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(np.asarray(out.q_upper), q_upper, rtol=1e-4, atol=1e-4)
-    # The search beat the default policy at the root, so DESPOT's choice is the best
-    # lower-bound action.
-    assert ref.root.default < q_lower.max()
-    assert int(out.action) == int(np.argmax(q_lower))
+    # DESPOT's OptimalAction: the best lower-bound action, or the default policy's when
+    # that is better (with lambda > 0 here: the regularised bounds pay lambda per node).
+    if lam == 0:
+        assert ref.root.default < q_lower.max()
+    if ref.root.default < q_lower.max():
+        assert int(out.action) == int(np.argmax(q_lower))
+    else:
+        assert int(out.action) == int(s.root_action)
