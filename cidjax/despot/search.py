@@ -1085,7 +1085,9 @@ def _expand(
     return _with_cache(s, node, states, w, active)
 
 
-def _cached_node_scenarios(model: Model, params: SearchParams, s: SearchState, node):
+def _cached_node_scenarios(
+    model: Model, params: SearchParams, s: SearchState, node: jax.Array
+) -> tuple[State, jax.Array, jax.Array]:
     """`node`'s scenarios (states, f32[K] weights) and the steps replayed to get them:
     from the cache when it holds the node's parent (the usual case within a trial) or the
     node itself, else replayed from the root."""
@@ -1100,7 +1102,9 @@ def _cached_node_scenarios(model: Model, params: SearchParams, s: SearchState, n
     return states, w, replay_steps
 
 
-def _with_cache(s: SearchState, node, states, w, active: jax.Array | bool) -> SearchState:
+def _with_cache(
+    s: SearchState, node: jax.Array, states: State, w: jax.Array, active: jax.Array | bool
+) -> SearchState:
     """`s` with the scenario cache set to `node`'s scenarios (kept unless `active`)."""
     cache = (node.astype(jnp.int32), states, w)
     if active is not True:
@@ -1109,7 +1113,7 @@ def _with_cache(s: SearchState, node, states, w, active: jax.Array | bool) -> Se
 
 
 def _refresh_cache(
-    model: Model, params: SearchParams, s: SearchState, node, active: jax.Array | bool
+    model: Model, params: SearchParams, s: SearchState, node: jax.Array, active: jax.Array | bool
 ) -> SearchState:
     """What `_expand` does to `s` when it does not expand: the cache takes `node`'s
     scenarios (a replay from the cache, usually one step)."""
