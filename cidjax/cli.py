@@ -4,7 +4,8 @@ Every sub-command lives in its own module under `cidjax/commands/` and exposes
 `register(subparsers)`, which adds its parser and sets `func` (a callable taking the
 parsed arguments and returning an exit code). Modules are discovered, so adding a
 command never touches this file. Heavy imports (JAX, Flax) stay inside each command's
-`func` so that `cidjax --help` is instant.
+`func` so that `cidjax --help` is instant. Every command runs with JAX's persistent
+compilation cache on (`cidjax.compile_cache`; `CIDJAX_COMPILE_CACHE=off` turns it off).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import importlib
 import pkgutil
 import sys
 
-from cidjax import commands
+from cidjax import commands, compile_cache
 
 
 class CliError(Exception):
@@ -43,6 +44,10 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    try:
+        compile_cache.enable()
+    except OSError as error:
+        print(f"cidjax: compilation cache off ({error})", file=sys.stderr)
     try:
         return int(args.func(args) or 0)
     except (CliError, ValueError, FileNotFoundError, KeyError) as error:
