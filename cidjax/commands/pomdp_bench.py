@@ -1,4 +1,6 @@
-"""`cidjax pomdp-bench`: run the IS-DESPOT solver on a classic POMDP (Tiger, RockSample, Tag).
+"""`cidjax pomdp-bench`: run the IS-DESPOT solver on a classic POMDP (Tiger, RockSample, Tag)
+or on your own (`--problem path/to/file.py:NAME` or `--problem package.module:NAME`, a
+`cidjax.despot.problems.Problem`; see examples/custom_pomdp.py).
 
 Runs N full episodes (batched B at a time) and prints the mean total discounted return
 with its standard error, the time per move, trials per move and scenario-steps per second.
@@ -28,7 +30,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="benchmark the DESPOT solver on Tiger / RockSample / Tag",
         description=__doc__,
     )
-    parser.add_argument("--problem", required=True, choices=PROBLEMS)
+    parser.add_argument(
+        "--problem",
+        required=True,
+        metavar="PROBLEM",
+        help=f"one of {', '.join(PROBLEMS)}, or FILE.py:NAME / MODULE:NAME (your own Problem)",
+    )
     parser.add_argument("--episodes", type=int, default=100, help="N full episodes")
     parser.add_argument("--scenarios", type=int, default=500, help="K scenarios per search")
     budget = parser.add_mutually_exclusive_group(required=True)
@@ -45,7 +52,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=0.0,
         help="lambda (DESPOT: 0; its Tag example: 0.01)",
     )
-    parser.add_argument("--max-steps", type=int, default=90, help="episode length limit")
+    parser.add_argument(
+        "--max-steps",
+        type=int,
+        default=None,
+        help="episode length limit (default: the problem's own; 90 for the built-in ones)",
+    )
     parser.add_argument(
         "--lockstep",
         action="store_true",
@@ -101,7 +113,7 @@ def _write_json(path: str, payload: dict) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark; returns the exit code."""
     for name in ("episodes", "scenarios", "batch", "depth", "nodes", "max_steps", "rollout_levels"):
-        if getattr(args, name) < 1:
+        if getattr(args, name) is not None and getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.trials is not None and args.trials < 1:
         raise ValueError(f"--trials must be >= 1, got {args.trials}")
@@ -113,9 +125,11 @@ def run(args: argparse.Namespace) -> int:
 
     from cidjax.despot.base import SearchParams
     from cidjax.despot.episodes import run_episodes
-    from cidjax.despot.problems import get_problem
+    from cidjax.despot.problems import load_problem
 
-    problem = dataclasses.replace(get_problem(args.problem), max_steps=args.max_steps)
+    problem = load_problem(args.problem)
+    if args.max_steps is not None:
+        problem = dataclasses.replace(problem, max_steps=args.max_steps)
     params = SearchParams(
         num_scenarios=args.scenarios,
         max_depth=args.depth,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 
 import jax
 import jax.numpy as jnp
@@ -125,6 +126,51 @@ def test_cli_lists_every_problem():
 def test_unknown_problem_is_a_clear_error():
     with pytest.raises(ValueError, match="problem must be one of"):
         get_problem("rocksample-3-3")
+
+
+def _bench_returns(tmp_path, problem: str) -> list[float]:
+    out = tmp_path / "bench.json"
+    argv = ["pomdp-bench", "--problem", problem, "--episodes", "6", "--batch", "3"]
+    argv += ["--scenarios", "32", "--trials", "8", "--depth", "12", "--nodes", "256"]
+    argv += ["--seed", "4", "--json", str(out), "--no-progress"]
+    assert main(argv) == 0
+    res = json.loads(out.read_text())
+    assert res["problem"] == problem
+    return res["returns"]
+
+
+def test_pomdp_bench_runs_a_users_own_problem(tmp_path):
+    """`--problem FILE.py:NAME` and `MODULE:NAME` (a Problem or a factory of one) load the
+    user's Problem: here Tiger from outside, which must play Tiger's episodes."""
+    mine = tmp_path / "my_pomdp.py"
+    mine.write_text("from cidjax.despot.problems.tiger import tiger\nPROBLEM = tiger()\n")
+    expected = _bench_returns(tmp_path, "tiger")
+    assert _bench_returns(tmp_path, f"{mine}:PROBLEM") == expected
+    assert _bench_returns(tmp_path, "cidjax.despot.problems.tiger:tiger") == expected
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("tigre", "problem must be one of tiger, .*FILE.py:NAME"),
+        ("{tmp}/missing.py:PROBLEM", "no file"),
+        ("{tmp}/my_pomdp.py:NOPE", "has no 'NOPE' \\(its Problems: PROBLEM\\)"),
+        ("{tmp}/my_pomdp.py:NUMBER", "NUMBER is a int, not a cidjax.despot.problems.Problem"),
+        ("no_such_package.mod:PROBLEM", "cannot import no_such_package.mod"),
+        (":PROBLEM", "expected FILE.py:NAME or MODULE:NAME"),
+    ],
+)
+def test_bad_problem_specs_are_clear_errors(tmp_path, capsys, spec, message):
+    mine = tmp_path / "my_pomdp.py"
+    mine.write_text(
+        "from cidjax.despot.problems.tiger import tiger\nPROBLEM = tiger()\nNUMBER = 3\n"
+    )
+    argv = ["pomdp-bench", "--problem", spec.format(tmp=tmp_path), "--trials", "2"]
+    assert main([*argv, "--episodes", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "cidjax pomdp-bench: error:" in err
+
+    assert re.search(message, err), err
 
 
 @pytest.mark.parametrize("name", ["tiger", "rocksample-7-8", "tag", "tag-shr"])
