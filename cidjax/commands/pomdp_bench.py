@@ -27,7 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the `pomdp-bench` parser."""
     parser = subparsers.add_parser(
         "pomdp-bench",
-        help="benchmark the DESPOT solver on Tiger / RockSample / Tag",
+        help="benchmark the DESPOT solver on Tiger / RockSample / Tag or your own POMDP",
         description=__doc__,
     )
     parser.add_argument(
