@@ -168,7 +168,11 @@ def make_planner(name: str, **overrides: Any) -> Planner:
     """
     _load_builtins()
     if name not in _REGISTRY:
-        raise ValueError(f"unknown planner {name!r}; known planners: {', '.join(planner_names())}")
+        raise ValueError(
+            f"unknown planner {name!r}; known planners: {', '.join(planner_names())} "
+            "(a planner of your own: `register_planner` it first, or pass its module as "
+            "--plugin)"
+        )
     return _REGISTRY[name](**overrides)
 
 

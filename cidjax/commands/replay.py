@@ -28,6 +28,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-gif", action="store_true", help="skip the animation")
     parser.add_argument("--json", metavar="FILE.json", help="write the per-step record")
     parser.add_argument("--stride", type=int, default=2, help="steps per GIF frame (>= 1)")
+    parser.add_argument(
+        "--plugin",
+        action="append",
+        default=[],
+        metavar="FILE.py|MODULE",
+        help="import this first (repeatable), as the run's `cidjax evaluate --plugin` did",
+    )
     parser.set_defaults(func=run)
 
 
@@ -37,10 +44,12 @@ def run(args: argparse.Namespace) -> int:
     check_output_file("--gif", args.gif, (".gif",))
     check_output_file("--json", args.json, (".json",))
 
+    from cidjax.commands.evaluate import load_plugins
     from cidjax.evaluation.animate import gif_name, write_episode_gif, write_episode_json
     from cidjax.evaluation.replay import replay_episode
     from cidjax.evaluation.store import MEASURED_KEYS
 
+    load_plugins(args.plugin)
     print(f"replaying {args.planner} episode {args.episode} of {args.run} ...", file=sys.stderr)
     replay = replay_episode(args.run, args.planner, args.episode)
     record = replay.record

@@ -79,7 +79,8 @@ class EvalSettings:
         unknown = [p for p in self.planners if p not in known]
         if unknown:
             raise ValueError(
-                f"unknown planner(s) {', '.join(unknown)}; known planners: {', '.join(known)}"
+                f"unknown planner(s) {', '.join(unknown)}; known planners: {', '.join(known)} "
+                "(a planner of your own: register it in a module given as --plugin)"
             )
         if len(set(self.planners)) != len(self.planners):
             raise ValueError(f"planners must not repeat, got {list(self.planners)}")

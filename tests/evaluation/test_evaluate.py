@@ -248,3 +248,36 @@ def test_evaluation_config_keys_and_world(tmp_path):
     assert world_for(f"world: {tmp_path / 'tiny.yaml'}\n") == TINY_WORLD
     tiny = str(tmp_path / "tiny.yaml")
     assert world_for(f"world: {tmp_path / 'missing.yaml'}\n", "--world", tiny) == TINY_WORLD
+
+
+def test_a_plugin_planner_is_evaluated(tmp_path):
+    """`--plugin FILE.py` registers a planner of the user's own (examples/custom_planner.py)
+    for `cidjax evaluate`; `cidjax replay` without it refuses the name with a hint (with
+    it, replay runs the same `load_plugins`). In subprocesses, so that the registration
+    does not leak into other tests."""
+    plugin = os.path.join(os.path.dirname(__file__), "..", "..", "examples", "custom_planner.py")
+    world = tmp_path / "tiny.yaml"
+    save_world_config(TINY_WORLD, world)
+    out = tmp_path / "run"
+
+    def cli(*argv):
+        return subprocess.run(
+            [sys.executable, "-m", "cidjax.cli", *argv], capture_output=True, text=True
+        )
+
+    done = cli("evaluate", "--plugin", plugin, "--planners", "cautious-follower",
+               "--suite", "scenario-2", "--episodes", "1", "--batch-size", "1", "--seed", "3",
+               "--world", str(world), "--no-gifs", "--quiet", "--out", str(out))  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    planners, _ = _table(out)
+    assert (
+        list(planners) == ["cautious-follower"] and planners["cautious-follower"]["episodes"] == 1
+    )
+    replay = ("replay", str(out), "--planner", "cautious-follower", "--episode", "0", "--no-gif")
+    refused = cli(*replay)
+    assert refused.returncode == 2
+    assert "unknown planner(s) cautious-follower" in refused.stderr
+    assert "--plugin" in refused.stderr
+    missing = cli("evaluate", "--plugin", str(tmp_path / "nope.py"), "--out", str(tmp_path / "x"))
+    assert missing.returncode == 2
+    assert "plugin" in missing.stderr and "no file" in missing.stderr

@@ -8,11 +8,8 @@ takes a user's own `Problem` as `path/to/file.py:NAME` or `package.module:NAME`.
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-import os
-
 from cidjax.despot.problems.problem import Problem
+from cidjax.plugins import import_user_module
 
 PROBLEM_NAMES = (
     "tiger",
@@ -58,18 +55,10 @@ def load_problem(spec: str) -> Problem:
     target, _, attr = spec.rpartition(":")
     if not target or not attr:
         raise ValueError(f"problem {spec!r}: expected FILE.py:NAME or MODULE:NAME")
-    if target.endswith(".py"):
-        if not os.path.isfile(target):
-            raise FileNotFoundError(f"problem {spec!r}: no file {target}")
-        name = "cidjax_user_problem_" + os.path.splitext(os.path.basename(target))[0]
-        module_spec = importlib.util.spec_from_file_location(name, target)
-        module = importlib.util.module_from_spec(module_spec)
-        module_spec.loader.exec_module(module)
-    else:
-        try:
-            module = importlib.import_module(target)
-        except ModuleNotFoundError as error:
-            raise ValueError(f"problem {spec!r}: cannot import {target} ({error})") from None
+    try:
+        module = import_user_module(target)
+    except (FileNotFoundError, ValueError) as error:
+        raise type(error)(f"problem {spec!r}: {error}") from None
     if not hasattr(module, attr):
         found = ", ".join(sorted(k for k, v in vars(module).items() if isinstance(v, Problem)))
         raise ValueError(
