@@ -40,16 +40,31 @@ def test_off_values_turn_the_cache_off(value):
 
 def test_cache_folder_resolution(tmp_path):
     assert compile_cache.cache_dir({compile_cache.ENV_VAR: str(tmp_path)}) == tmp_path
-    xdg = compile_cache.cache_dir({"XDG_CACHE_HOME": str(tmp_path)})
+    xdg = compile_cache.cache_dir({"XDG_CACHE_HOME": str(tmp_path)}, system="Linux")
     assert xdg == tmp_path / "cidjax" / "xla"
-    assert compile_cache.cache_dir({}) == Path.home() / ".cache" / "cidjax" / "xla"
+    home = Path.home() / ".cache" / "cidjax" / "xla"
+    assert compile_cache.cache_dir({}, system="Linux") == home
+    assert compile_cache.cache_dir({}, system="Darwin") is None  # only when asked for
+    mac = {compile_cache.ENV_VAR: str(tmp_path)}
+    assert compile_cache.cache_dir(mac, system="Darwin") == tmp_path
+
+
+def test_machine_tag_names_jaxlib_and_the_cpu():
+    import platform
+
+    import jaxlib.version
+
+    tag = compile_cache.machine_tag()
+    assert tag.startswith(f"jaxlib-{jaxlib.version.__version__}-{platform.machine()}-")
+    assert len(tag.rsplit("-", 1)[1]) == 8 and tag == compile_cache.machine_tag()
 
 
 def test_second_process_loads_the_first_ones_program(tmp_path):
-    folder = tmp_path / "xla"
-    env = {compile_cache.ENV_VAR: str(folder)}
+    root = tmp_path / "xla"
+    env = {compile_cache.ENV_VAR: str(root)}
     first = _run(PROBE, env, tmp_path).stdout.split()
     second = _run(PROBE, env, tmp_path).stdout.split()
+    folder = root / compile_cache.machine_tag()
     assert first[0] == second[0] == str(folder)
     assert first[1] == "False" and second[1] == "True"  # compiled, then loaded
     assert first[2] == second[2]  # the same numbers
