@@ -14,10 +14,11 @@ subfolder per machine (`machine_tag`: jaxlib version, architecture, a digest of 
 feature flags), so that a folder shared by several machines or jaxlib installs never
 hands one a program compiled for another (XLA:CPU also refuses a program built for CPU
 features the host lacks, and recompiles). A folder set with JAX's own
-`JAX_COMPILATION_CACHE_DIR` is kept as it is. The cache is
-capped at `DEFAULT_MAX_BYTES` (least recently used entries are evicted; JAX then locks
-the folder with `filelock`, so concurrent runs share it safely). Only programs that
-took at least a second to compile are stored (JAX's default). Cached programs give the
+`JAX_COMPILATION_CACHE_DIR` is kept as it is.
+
+The cache is capped at `DEFAULT_MAX_BYTES` (least recently used entries are evicted;
+JAX then locks the folder with `filelock`, so concurrent runs share it safely). Only
+programs that took at least a second to compile are stored (JAX's default). Cached programs give the
 same numbers as freshly compiled ones; timings labelled "compile" then measure the load.
 JAX treats the folder as trusted code: do not point it at a folder others can write.
 """
@@ -65,7 +66,9 @@ def machine_tag() -> str:
     return f"jaxlib-{jaxlib.version.__version__}-{platform.machine()}-{digest}"
 
 
-def enable(path: str | os.PathLike | None = None, max_bytes: int = DEFAULT_MAX_BYTES):
+def enable(
+    path: str | os.PathLike | None = None, max_bytes: int = DEFAULT_MAX_BYTES
+) -> Path | None:
     """Turn JAX's persistent compilation cache on; returns the folder used (or None).
 
     path: the cache root; None takes `cache_dir()`. Entries go to `root/machine_tag()`

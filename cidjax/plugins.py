@@ -38,3 +38,14 @@ def import_user_module(target: str) -> ModuleType:
         return importlib.import_module(target)
     except ModuleNotFoundError as error:
         raise ValueError(f"cannot import {target} ({error})") from None
+
+
+def import_plugins(targets: list[str]) -> None:
+    """Import each plugin (a `.py` file or a module name) in order; errors name the plugin."""
+    for target in targets:
+        if not isinstance(target, str) or not target:
+            raise ValueError(f"plugins must be file paths or module names, got {target!r}")
+        try:
+            import_user_module(target)
+        except (FileNotFoundError, ValueError) as error:
+            raise type(error)(f"plugin {target!r}: {error}") from None

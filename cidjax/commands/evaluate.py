@@ -129,25 +129,13 @@ def world_from_args(args: argparse.Namespace, config: dict[str, Any]) -> WorldCo
     return load_world_config(path) if path else None
 
 
-def load_plugins(targets: list[str]) -> None:
-    """Import each plugin (a `.py` file or a module name); errors name the plugin."""
-    from cidjax.plugins import import_user_module
-
-    for target in targets:
-        if not isinstance(target, str) or not target:
-            raise ValueError(f"plugins must be file paths or module names, got {target!r}")
-        try:
-            import_user_module(target)
-        except (FileNotFoundError, ValueError) as error:
-            raise type(error)(f"plugin {target!r}: {error}") from None
-
-
 def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.report import report_markdown
     from cidjax.evaluation.runner import evaluate
+    from cidjax.plugins import import_plugins
 
     config = load_eval_config(args.config)
-    load_plugins([*config.get("plugins", []), *args.plugin])
+    import_plugins([*config.get("plugins", []), *args.plugin])
     settings = settings_from_args(args, config)
     world_config = world_from_args(args, config)
     summary = evaluate(settings, world_config=world_config, show_progress=not args.quiet)

@@ -44,12 +44,12 @@ def run(args: argparse.Namespace) -> int:
     check_output_file("--gif", args.gif, (".gif",))
     check_output_file("--json", args.json, (".json",))
 
-    from cidjax.commands.evaluate import load_plugins
     from cidjax.evaluation.animate import gif_name, write_episode_gif, write_episode_json
     from cidjax.evaluation.replay import replay_episode
     from cidjax.evaluation.store import MEASURED_KEYS
+    from cidjax.plugins import import_plugins
 
-    load_plugins(args.plugin)
+    import_plugins(args.plugin)
     print(f"replaying {args.planner} episode {args.episode} of {args.run} ...", file=sys.stderr)
     replay = replay_episode(args.run, args.planner, args.episode)
     record = replay.record

@@ -253,7 +253,7 @@ def test_evaluation_config_keys_and_world(tmp_path):
 def test_a_plugin_planner_is_evaluated(tmp_path):
     """`--plugin FILE.py` registers a planner of the user's own (examples/custom_planner.py)
     for `cidjax evaluate`; `cidjax replay` without it refuses the name with a hint (with
-    it, replay runs the same `load_plugins`). In subprocesses, so that the registration
+    it, replay runs the same `import_plugins`). In subprocesses, so that the registration
     does not leak into other tests."""
     plugin = os.path.join(os.path.dirname(__file__), "..", "..", "examples", "custom_planner.py")
     world = tmp_path / "tiny.yaml"
