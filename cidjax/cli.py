@@ -15,7 +15,7 @@ import importlib
 import pkgutil
 import sys
 
-from cidjax import commands, compile_cache
+from cidjax import __version__, commands, compile_cache
 
 
 class CliError(Exception):
@@ -28,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="cidjax",
         description="CID planning (IS-DESPOT) for adversarial urban driving, in JAX.",
     )
+    parser.add_argument("--version", action="version", version=f"cidjax {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         if info.name.startswith("_"):
