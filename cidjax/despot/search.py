@@ -620,7 +620,7 @@ def node_scenarios(model: Model, params: SearchParams, s: SearchState, node: jax
     """The K scenarios at belief node `node`, replayed from the root along its path.
 
     Returns (states pytree [K, ...], weights f32[K] (0 for scenarios not in the node),
-    scenario_steps int32[], the tree (unchanged)).
+    scenario_steps int32[]).
     Scenario k is in the node when, at every edge (a, o) of the path, its step with
     action a gave observation key o and did not terminate.
     """
@@ -661,8 +661,7 @@ def _replay(
         keep = (out.obs.astype(jnp.int32) == path_o[t]) & ~out.terminal.astype(bool)
         return out.state, jnp.where(keep, w, 0.0), steps
 
-    states, w, steps = jax.lax.fori_loop(start, depth, replay, (states, w, jnp.int32(0)))
-    return states, w, steps, tree
+    return jax.lax.fori_loop(start, depth, replay, (states, w, jnp.int32(0)))
 
 
 def _bits(n: int) -> int:
@@ -1098,8 +1097,7 @@ def _cached_node_scenarios(
         lambda c, r: jnp.where(from_cache, c, r), s.cache_states, s.root_states
     )
     w0 = jnp.where(from_cache, s.cache_weights, s.root_weights)
-    states, w, replay_steps, _ = _replay(model, params, s, node, start, states0, w0)
-    return states, w, replay_steps
+    return _replay(model, params, s, node, start, states0, w0)
 
 
 def _with_cache(

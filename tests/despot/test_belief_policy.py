@@ -137,7 +137,7 @@ def test_tag_mode_mdp_lower_bound_is_despots_observation_split_rollout():
     rng = np.random.default_rng(0)
     nodes = [0] + sorted(rng.choice(np.arange(1, n), 6, replace=False).tolist())
     for node in nodes:
-        st, w, _, _ = NODE_SCENARIOS(model, params, s, jnp.int32(node))
+        st, w, _ = NODE_SCENARIOS(model, params, s, jnp.int32(node))
         st, w = np.asarray(st).copy(), np.asarray(w, np.float64)
         depth = int(tree.depth[node])
         stop = min(params.max_depth, depth + params.max_policy_sim_len)

@@ -65,7 +65,7 @@ def test_bounds_stay_ordered(tiger_run):
 def _check_weights(model, state, tree):
     n = int(tree.num_nodes)
     for node in range(n):
-        _, w, _, _ = NODE_SCENARIOS(model, PARAMS, state, jnp.int32(node))
+        _, w, _ = NODE_SCENARIOS(model, PARAMS, state, jnp.int32(node))
         assert float(jnp.sum(w)) == pytest.approx(float(tree.weight[node]), rel=1e-5, abs=1e-6)
     assert tree.weight[0] == pytest.approx(1.0, abs=1e-6)
     # Listening never terminates: its children's weights add up to the parent's weight.
@@ -106,7 +106,7 @@ def test_importance_weights_renormalised_per_action_node():
     tree = jax.device_get(state.tree)
     _check_weights(model, state, tree)
     # Weights differ from plain DESPOT's (the proposal had an effect).
-    _, w, _, _ = NODE_SCENARIOS(model, PARAMS, state, jnp.int32(int(tree.child_start[0, LISTEN])))
+    _, w, _ = NODE_SCENARIOS(model, PARAMS, state, jnp.int32(int(tree.child_start[0, LISTEN])))
     member = np.asarray(w) > 0
     assert not np.allclose(np.asarray(w)[member], 1.0 / K)
 
