@@ -24,10 +24,9 @@ from cidjax.despot.base import (
 )
 from cidjax.despot.belief import ParticleBelief, UpdateInfo, sample_scenarios
 from cidjax.despot.belief import update as belief_update
+from cidjax.despot.expansion import node_scenarios
 from cidjax.despot.search import (
-    SearchState,
     check_model,
-    node_scenarios,
     search,
     search_batch,
     search_continue,
@@ -36,6 +35,7 @@ from cidjax.despot.search import (
     search_output,
     search_with_state,
 )
+from cidjax.despot.search_state import SearchState
 from cidjax.despot.tree import Tree
 
 __all__ = [

@@ -274,6 +274,11 @@ class SearchParams:
             )
 
 
+def search_discount(model: Model, params: SearchParams) -> float:
+    """The search's gamma: `params.discount` when set, else the model's."""
+    return float(model.discount if params.discount is None else params.discount)
+
+
 @struct.dataclass
 class SearchOutput:
     """What one search returns (unbatched; vmapped searches add a leading batch axis).

@@ -22,8 +22,9 @@ import numpy as np
 
 from cidjax.despot import belief as belief_lib
 from cidjax.despot.base import SearchParams, model_random
+from cidjax.despot.lockstep import lockstep_params
 from cidjax.despot.problems.problem import Problem
-from cidjax.despot.search import lockstep_params, search, search_for_time
+from cidjax.despot.search import search, search_for_time
 
 
 @dataclasses.dataclass

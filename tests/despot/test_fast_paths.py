@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import importlib
 
 import jax
 import jax.numpy as jnp
@@ -17,6 +16,8 @@ import numpy as np
 import pytest
 
 from cidjax.despot import SearchParams, sample_scenarios, search_with_state
+from cidjax.despot.expansion import compaction_sizes
+from cidjax.despot.grouping import group_pairs
 from cidjax.despot.problems.rocksample import rocksample
 from cidjax.despot.problems.tag import (
     EAST,
@@ -28,8 +29,8 @@ from cidjax.despot.problems.tag import (
     tag_model,
 )
 from cidjax.despot.problems.tiger import tiger, tiger_model
+from cidjax.despot.rollout import rollout_values
 
-search_lib = importlib.import_module("cidjax.despot.search")
 SEARCH = jax.jit(search_with_state, static_argnums=(1, 2))
 
 
@@ -54,7 +55,7 @@ def test_group_pairs_binned_and_sorted_agree_with_a_reference(span):
         obs = rng.integers(-(2**31), 2**31, m).astype(np.int32)
     act = np.repeat(np.arange(a_num), k).astype(np.int32)
     valid = rng.random(m) < 0.7
-    fn = jax.jit(functools.partial(search_lib._group_pairs, SearchParams()))
+    fn = jax.jit(functools.partial(group_pairs, SearchParams()))
     group, g_act, g_obs, num = fn(
         jnp.asarray(valid).reshape(a_num, k), jnp.asarray(obs).reshape(a_num, k)
     )
@@ -79,18 +80,16 @@ def test_group_pairs_in_a_lockstep_batch_with_mixed_key_spans():
     obs = np.stack([rng.integers(0, 3, m), rng.integers(-(2**31), 2**31, m)]).astype(np.int32)
     valid = rng.random((2, m)) < 0.7
     params = SearchParams(batch_axis="b")
-    fn = jax.jit(jax.vmap(functools.partial(search_lib._group_pairs, params), axis_name="b"))
+    fn = jax.jit(jax.vmap(functools.partial(group_pairs, params), axis_name="b"))
     out = fn(jnp.asarray(valid).reshape(2, a_num, k), jnp.asarray(obs).reshape(2, a_num, k))
     for i in range(2):
         _assert_groups(*(x[i] for x in out), _reference_groups(valid[i], act, obs[i]))
 
 
 def test_compaction_sizes():
-    assert search_lib.compaction_sizes(SearchParams(num_scenarios=500)) == (64, 128, 256, 500)
-    assert search_lib.compaction_sizes(SearchParams(num_scenarios=500, compaction_levels=1)) == (
-        500,
-    )
-    assert search_lib.compaction_sizes(SearchParams(num_scenarios=10)) == (8, 10)
+    assert compaction_sizes(SearchParams(num_scenarios=500)) == (64, 128, 256, 500)
+    assert compaction_sizes(SearchParams(num_scenarios=500, compaction_levels=1)) == (500,)
+    assert compaction_sizes(SearchParams(num_scenarios=10)) == (8, 10)
     with pytest.raises(ValueError, match="compaction_levels"):
         SearchParams(compaction_levels=0)
     with pytest.raises(ValueError, match="rollout_compaction_levels"):
@@ -148,7 +147,7 @@ def test_rollout_compaction_gives_the_same_values(default):
             params, compaction_levels=levels, rollout_compaction_levels=rollout_levels
         )
         fn = jax.jit(
-            lambda st, p=p: search_lib._rollout_values(
+            lambda st, p=p: rollout_values(
                 model, p, randoms, st, obs, scenario, active, jnp.int32(2), weight, sets, 3
             )
         )
