@@ -28,11 +28,11 @@ from cidjax.inference import (
     online_step,
 )
 from cidjax.inference.features import window_features
+from cidjax.interface import EgoCommand, SpeedMode
 from cidjax.types import STEP_SECONDS, Action
 from cidjax.world.config import default_world_config
 from cidjax.world.env import rollout_batch
 from cidjax.world.scenarios import episode_keys, sample_suite
-from cidjax.world.types import EgoCommand, SpeedMode
 
 
 def hold_back_policy(key, obs):

@@ -30,8 +30,8 @@ from flax import struct
 from cidjax.types import HISTORY_STEPS, NUM_INTENTS, NUM_STYLES
 
 if TYPE_CHECKING:
+    from cidjax.interface import EgoCommand, Observation
     from cidjax.road import Road
-    from cidjax.world import EgoCommand, Observation
 
 PlannerState = Any
 """Per-episode planner state: any pytree of arrays (``()`` for stateless planners)."""
@@ -45,7 +45,7 @@ class PlannerInputs:
     """What a planner sees at one decision (unbatched; V = max vehicles, row 0 = ego).
 
     Attributes:
-      obs: the noise-free observation of the world (`cidjax.world.Observation`).
+      obs: the noise-free observation of the world (`cidjax.interface.Observation`).
       history_x: f32[4, V] m, longitudinal positions of the last 4 steps (0.25 s apart),
         oldest first, last row = now.
       history_y: f32[4, V] m, lateral positions, same layout.

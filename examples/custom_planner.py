@@ -26,10 +26,10 @@ import jax.numpy as jnp
 
 from cidjax import road as rd
 from cidjax import trajectory as tj
+from cidjax.interface import EgoCommand, SpeedMode
 from cidjax.planning import PlannerInputs, check_input_shapes, register_planner
 from cidjax.road import Road
 from cidjax.types import Action, Style
-from cidjax.world.types import EgoCommand, SpeedMode
 
 
 @dataclasses.dataclass(frozen=True)

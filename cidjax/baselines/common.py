@@ -18,9 +18,9 @@ from flax import struct
 
 from cidjax import road as rd
 from cidjax import trajectory as tj
+from cidjax.interface import EgoCommand, Observation, SpeedMode
 from cidjax.planning import PlannerInputs
 from cidjax.types import STEP_SECONDS, Action
-from cidjax.world.types import EgoCommand, Observation, SpeedMode
 
 RIGHT, CURRENT, LEFT = 0, 1, 2
 """Side indices into the `[3]` arrays of `Surroundings`."""

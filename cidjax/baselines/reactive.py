@@ -33,10 +33,10 @@ from cidjax import road as rd
 from cidjax.baselines import common
 from cidjax.baselines.common import CURRENT, LEFT, RIGHT, BaselineState
 from cidjax.baselines.config import ReactiveConfig, load_config
+from cidjax.interface import EgoCommand
 from cidjax.planning import PlannerInputs, check_input_shapes
 from cidjax.road import Road
 from cidjax.types import Action
-from cidjax.world.types import EgoCommand
 
 
 @dataclasses.dataclass(frozen=True)

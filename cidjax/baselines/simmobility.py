@@ -48,11 +48,11 @@ import jax.numpy as jnp
 from cidjax.baselines import common
 from cidjax.baselines.common import CURRENT, LEFT, RIGHT, BaselineState
 from cidjax.baselines.config import SimMobilityConfig, load_config
+from cidjax.interface import EgoCommand
 from cidjax.planning import PlannerInputs, check_input_shapes
 from cidjax.road import Road
 from cidjax.trajectory import NO_LEADER_GAP
 from cidjax.types import Action
-from cidjax.world.types import EgoCommand
 
 FREE_FLOW, CAR_FOLLOWING, EMERGENCY = 0, 1, 2
 """Car-following regime codes reported in `info["regime"]`."""

@@ -16,9 +16,9 @@ import jax.numpy as jnp
 
 from cidjax.cid.config import CIDConfig
 from cidjax.cid.model import MAX_EXO_LATERAL_SPEED, CIDParams, CIDState, initial_state
+from cidjax.interface import nearest_vehicle_indices
 from cidjax.planning import PlannerInputs
 from cidjax.types import STEP_SECONDS, Style
-from cidjax.world.env import nearest_vehicle_indices
 
 ERRATIC = jnp.array([False, True, True, True])
 """Which `Style` codes are erratic."""

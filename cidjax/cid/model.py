@@ -23,12 +23,11 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from cidjax import geometry, trajectory
 from cidjax import road as road_lib
-from cidjax import trajectory
 from cidjax.cid.config import CIDConfig
+from cidjax.interface import apply_ego_action
 from cidjax.types import HISTORY_STEPS, STEP_SECONDS, Action, Style
-from cidjax.world import geometry
-from cidjax.world.ego import apply_ego_action
 
 LANE_OFFSET = jnp.array([0, 1, -1], jnp.int32)
 """Lane index change of each `Action` / `Intent` (LEFT = +1 lane, RIGHT = -1 lane)."""
@@ -127,7 +126,7 @@ def legal_actions(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.
 
 def ego_target_lane(params: CIDParams, state: CIDState, action: jax.Array) -> jax.Array:
     """int32[], the lane the ego heads for under `action`: the world's own lane rule
-    (`cidjax.world.apply_ego_action`; LANE_KEEP keeps the current target)."""
+    (`cidjax.interface.apply_ego_action`; LANE_KEEP keeps the current target)."""
     target, _ = apply_ego_action(params.road, state.x[0], state.y[0], state.target_lane[0], action)
     return target
 
@@ -339,7 +338,7 @@ def ego_overlaps(params: CIDParams, x, y, lat_speed, speed) -> tuple[jax.Array, 
     """Which valid exo-vehicles overlap the ego (bool[..., V]) and their centre distance
     (f32[..., V] m), for poses and speeds f32[..., V] with the ego at index 0.
 
-    The world's test (`cidjax.world.geometry.directed_boxes_overlap`): rectangles
+    The world's test (`cidjax.geometry.directed_boxes_overlap`): rectangles
     oriented along each vehicle's velocity (`velocity_direction`). Axis-aligned boxes
     missed the corners of a car turning into the next lane: about 0.4 m of lateral reach
     at 10 degrees, enough for CID to start a lane change beside a car that the world then

@@ -100,7 +100,7 @@ def _command(config, params, root, action) -> tuple[Any, jax.Array]:
     when it is a laterally erratic car in a neighbouring lane (which the world's
     controller ignores), `TARGET_SPEED` with the model's end speed.
     """
-    from cidjax.world import EgoCommand, SpeedMode
+    from cidjax.interface import EgoCommand, SpeedMode
 
     action = jnp.asarray(action, jnp.int32)
     state = root.replace(

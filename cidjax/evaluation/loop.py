@@ -27,11 +27,12 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from cidjax.inference import bayes_filter
 from cidjax.inference.online import Classifiers, init_filter_state, online_step
+from cidjax.interface import EgoCommand
 from cidjax.planning import Planner, PlannerInputs
 from cidjax.types import HISTORY_STEPS, STEP_SECONDS
 from cidjax.world import env as world_env
 from cidjax.world.config import WorldConfig
-from cidjax.world.types import EgoCommand, ScenarioParams, StepOutput, WorldState
+from cidjax.world.types import ScenarioParams, StepOutput, WorldState
 
 INFERENCE_POSES = HISTORY_STEPS + 1
 """Poses the classifiers read: 4 deltas need 5 positions."""

@@ -5,13 +5,14 @@ Pure, unbatched functions over `WorldState` pytrees; `jax.vmap` them for batches
 (not imported here, so that this package does not pull in matplotlib).
 """
 
+from cidjax.interface import EgoCommand, Observation, SpeedMode, apply_ego_action
 from cidjax.world.config import (
     WorldConfig,
     default_world_config,
     load_world_config,
     world_config_from_dict,
 )
-from cidjax.world.ego import apply_ego_action, plan_ego
+from cidjax.world.ego import plan_ego
 from cidjax.world.env import observe, reset, rollout, rollout_batch, step
 from cidjax.world.scenarios import (
     build_scenario_params,
@@ -24,13 +25,10 @@ from cidjax.world.scenarios import (
 )
 from cidjax.world.types import (
     DriverParams,
-    EgoCommand,
     EpisodeRecord,
-    Observation,
     Outcome,
     PolicyFn,
     ScenarioParams,
-    SpeedMode,
     StepOutput,
     WorldState,
     lane_keep_policy,

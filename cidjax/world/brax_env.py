@@ -44,11 +44,12 @@ except ImportError as error:  # pragma: no cover - exercised only without the ex
     ) from error
 
 from cidjax import road as rd
+from cidjax.interface import EgoCommand, Observation, SpeedMode, nearest_vehicle_indices
 from cidjax.types import Action
 from cidjax.world import env as world_env
 from cidjax.world import scenarios
 from cidjax.world.config import WorldConfig, default_world_config
-from cidjax.world.types import EgoCommand, Observation, Outcome, PolicyFn, SpeedMode, WorldState
+from cidjax.world.types import Outcome, PolicyFn, WorldState
 
 EGO_FEATURES = (
     "speed / speed_limit",
@@ -114,7 +115,7 @@ def observation_features(obs: Observation, max_exo: int) -> jax.Array:
             obs.ego_lateral_speed,
         ]
     ).astype(jnp.float32)
-    i = world_env.nearest_vehicle_indices(obs, max_exo + 1)[1:]
+    i = nearest_vehicle_indices(obs, max_exo + 1)[1:]
     valid = obs.valid[i]
     exo = jnp.stack(
         [

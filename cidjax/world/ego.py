@@ -28,30 +28,9 @@ import jax.numpy as jnp
 
 from cidjax import road as rd
 from cidjax import trajectory as tj
+from cidjax.interface import EgoCommand, Observation, SpeedMode, apply_ego_action
 from cidjax.road import Road
-from cidjax.types import Action
 from cidjax.world.config import EgoConfig
-from cidjax.world.types import EgoCommand, Observation, SpeedMode
-
-
-def apply_ego_action(
-    road: Road, x: jax.Array, y: jax.Array, target_lane: jax.Array, action: jax.Array
-) -> tuple[jax.Array, jax.Array]:
-    """New target lane (int32[]) and whether the action was executed (bool[]).
-
-    Unbatched; `x`, `y` m are the ego's centre, `action` an `Action` code.
-    """
-    action = jnp.asarray(action, jnp.int32)
-    current = rd.lane_index(road, y)
-    delta = jnp.where(
-        action == Action.LEFT_LANE_CHANGE, 1, jnp.where(action == Action.RIGHT_LANE_CHANGE, -1, 0)
-    )
-    candidate = current + delta
-    is_change = delta != 0
-    allowed = rd.lane_exists(road, candidate, x)
-    executed = jnp.where(is_change, allowed, True)
-    new_target = jnp.where(is_change & allowed, candidate, target_lane).astype(jnp.int32)
-    return new_target, executed
 
 
 @flax.struct.dataclass

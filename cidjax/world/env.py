@@ -25,12 +25,12 @@ import jax.numpy as jnp
 
 from cidjax import road as rd
 from cidjax import trajectory as tj
+from cidjax.geometry import MAX_SLIP_SLOPE, pairwise_overlaps, velocity_heading
 from cidjax.types import Action, Intent, Style
 from cidjax.world import ego as ego_lib
 from cidjax.world.config import WorldConfig
 from cidjax.world.drivers import erratic, lateral, mobil
 from cidjax.world.drivers.idm import idm_acceleration
-from cidjax.world.geometry import MAX_SLIP_SLOPE, pairwise_overlaps, velocity_heading
 from cidjax.world.types import (
     DriverParams,
     EgoCommand,
@@ -156,16 +156,6 @@ def observe(state: WorldState) -> Observation:
         ego_lateral_speed=state.lat_speed[0],
         ego_lateral_accel=state.lat_accel[0],
     )
-
-
-def nearest_vehicle_indices(obs: Observation, count: int) -> jax.Array:
-    """int32[count]: the ego (index 0), then the `count - 1` nearest valid exo-vehicles by
-    centre distance, nearest first. With fewer valid vehicles the last slots hold invalid
-    ones (check `obs.valid`). The neighbourhood planners and RL observations look at."""
-    dist = jnp.hypot(obs.x - obs.x[0], obs.y - obs.y[0])
-    dist = jnp.where(obs.valid, dist, jnp.inf).at[0].set(-1.0)
-    _, index = jax.lax.top_k(-dist, count)
-    return index
 
 
 def _is_lon_erratic(style):

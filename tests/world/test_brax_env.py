@@ -12,11 +12,12 @@ pytest.importorskip("brax")
 
 from brax.envs.wrappers import training  # noqa: E402
 
+from cidjax.interface import SpeedMode  # noqa: E402
 from cidjax.types import Action  # noqa: E402
 from cidjax.world import env as world_env  # noqa: E402
 from cidjax.world.brax_env import EGO_FEATURES, EXO_FEATURES, DrivingEnv  # noqa: E402
 from cidjax.world.config import default_world_config  # noqa: E402
-from cidjax.world.types import Outcome, SpeedMode, lane_keep_policy  # noqa: E402
+from cidjax.world.types import Outcome, lane_keep_policy  # noqa: E402
 
 # A short time limit keeps the episodes (and so the loops below) short.
 WORLD = dataclasses.replace(default_world_config(), time_limit_s=8.0)

@@ -3,7 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 
-from cidjax.world.geometry import boxes_overlap, pairwise_overlaps
+from cidjax.geometry import boxes_overlap, pairwise_overlaps
 
 L, W = 4.5, 1.8
 

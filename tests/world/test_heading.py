@@ -5,9 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from cidjax import road as rd
+from cidjax.geometry import MAX_SLIP_HEADING
 from cidjax.types import Action
 from cidjax.world import EgoCommand, SpeedMode, env
-from cidjax.world.geometry import MAX_SLIP_HEADING
 from cidjax.world.scenarios import build_scenario_params
 
 
