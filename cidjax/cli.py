@@ -6,6 +6,9 @@ parsed arguments and returning an exit code). Modules are discovered, so adding 
 command never touches this file. Heavy imports (JAX, Flax) stay inside each command's
 `func` so that `cidjax --help` is instant. Every command runs with JAX's persistent
 compilation cache on (`cidjax.compile_cache`; `CIDJAX_COMPILE_CACHE=off` turns it off).
+
+A `cidjax.errors.UserError` (bad input) is printed as `cidjax <command>: error: <message>`
+with exit code 2 and no traceback; any other exception is a bug and shows its traceback.
 """
 
 from __future__ import annotations
@@ -16,10 +19,13 @@ import pkgutil
 import sys
 
 from cidjax import __version__, commands, compile_cache
+from cidjax.errors import UserError
 
-
-class CliError(Exception):
-    """A user error: printed as one line, exit code 2, no traceback."""
+LEGACY_USER_ERRORS: dict[str, tuple[type[Exception], ...]] = {
+    "pomdp-bench": (ValueError, FileNotFoundError),
+}
+"""Commands whose code still raises plain ValueError / FileNotFoundError for bad input
+(their owner has not switched to `UserError` yet): those count as user errors there."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -49,10 +55,11 @@ def main(argv: list[str] | None = None) -> int:
         compile_cache.enable()
     except OSError as error:
         print(f"cidjax: compilation cache off ({error})", file=sys.stderr)
+    user_errors = (UserError, *LEGACY_USER_ERRORS.get(args.command, ()))
     try:
         return int(args.func(args) or 0)
-    except (CliError, ValueError, FileNotFoundError, KeyError) as error:
-        message = error.args[0] if isinstance(error, KeyError) and error.args else error
+    except user_errors as error:
+        message = " ".join(str(error).split())
         print(f"cidjax {args.command}: error: {message}", file=sys.stderr)
         return 2
 

@@ -13,6 +13,8 @@ import os
 import sys
 from types import ModuleType
 
+from cidjax.errors import UserError, UserFileNotFoundError
+
 
 def import_user_module(target: str) -> ModuleType:
     """Import `target`: a path ending in `.py` (loaded once per absolute path) or a dotted
@@ -20,7 +22,7 @@ def import_user_module(target: str) -> ModuleType:
     if target.endswith(".py"):
         path = os.path.abspath(target)
         if not os.path.isfile(path):
-            raise FileNotFoundError(f"no file {target}")
+            raise UserFileNotFoundError(f"no file {target}")
         name = "cidjax_user_" + os.path.splitext(os.path.basename(path))[0]
         loaded = sys.modules.get(name)
         if loaded is not None and getattr(loaded, "__file__", None) == path:
@@ -37,14 +39,14 @@ def import_user_module(target: str) -> ModuleType:
     try:
         return importlib.import_module(target)
     except ModuleNotFoundError as error:
-        raise ValueError(f"cannot import {target} ({error})") from None
+        raise UserError(f"cannot import {target} ({error})") from None
 
 
 def import_plugins(targets: list[str]) -> None:
     """Import each plugin (a `.py` file or a module name) in order; errors name the plugin."""
     for target in targets:
         if not isinstance(target, str) or not target:
-            raise ValueError(f"plugins must be file paths or module names, got {target!r}")
+            raise UserError(f"plugins must be file paths or module names, got {target!r}")
         try:
             import_user_module(target)
         except (FileNotFoundError, ValueError) as error:

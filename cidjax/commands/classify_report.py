@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from cidjax.commands import check_output_dir, check_output_file
+from cidjax.errors import UserError
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -46,16 +49,23 @@ def run(args: argparse.Namespace) -> int:
     from cidjax.io import atomic_write_json
 
     if args.tsf_max_train < 10:
-        raise ValueError(f"--tsf-max-train must be >= 10; got {args.tsf_max_train}")
+        raise UserError(f"--tsf-max-train must be >= 10; got {args.tsf_max_train}")
     if args.tsf_trees < 1:
-        raise ValueError(f"--tsf-trees must be >= 1; got {args.tsf_trees}")
+        raise UserError(f"--tsf-trees must be >= 1; got {args.tsf_trees}")
+    check_output_file("--json", args.json, (".json",))
+    check_output_dir("--out", args.out)
     config_path = args.config or Path(__file__).parents[1] / "configs" / "inference" / (
         f"{args.task}.yaml"
     )
     config = load_config(config_path)
     if config.task != args.task:
-        raise ValueError(f"--config {config_path} is a {config.task!r} config, not {args.task!r}")
-    classifier = load_classifier(args.weights or WEIGHTS_DIR / f"{args.task}.npz")
+        raise UserError(f"--config {config_path} is a {config.task!r} config, not {args.task!r}")
+    weights = args.weights or WEIGHTS_DIR / f"{args.task}.npz"
+    classifier = load_classifier(weights)
+    if classifier.task != args.task:
+        raise UserError(
+            f"--weights {weights} is a {classifier.task!r} classifier, not {args.task!r}"
+        )
     data = load_dataset(config.dataset, args.cache_dir)
     table = report.classification_table(
         args.task,

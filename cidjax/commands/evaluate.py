@@ -6,9 +6,11 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cidjax.commands import split_names
+from cidjax.commands import check_output_dir, split_names, user_input
+from cidjax.errors import UserError, UserFileNotFoundError
 
 if TYPE_CHECKING:
+    from cidjax.evaluation.runner import EvalSettings
     from cidjax.world.config import WorldConfig
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "evaluation" / "default.yaml"
@@ -35,17 +37,25 @@ def load_eval_config(path: Path | str) -> dict[str, Any]:
 
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"evaluation config {path} does not exist")
-    data = yaml.safe_load(path.read_text()) or {}
+        raise UserFileNotFoundError(f"evaluation config {path} does not exist")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as error:
+        raise UserError(f"evaluation config {path} is not valid YAML: {error}") from None
     if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a mapping of settings, got {type(data).__name__}")
+        raise UserError(f"{path}: expected a mapping of settings, got {type(data).__name__}")
     unknown = sorted(set(data) - set(CONFIG_KEYS))
     if unknown:
-        raise ValueError(f"{path}: unknown key(s) {unknown}; allowed: {sorted(CONFIG_KEYS)}")
+        raise UserError(f"{path}: unknown key(s) {unknown}; allowed: {sorted(CONFIG_KEYS)}")
     for key, value in data.items():
         expected = CONFIG_KEYS[key]
         if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
-            raise ValueError(f"{path}: {key} must be {expected.__name__}, got {value!r}")
+            raise UserError(f"{path}: {key} must be {expected.__name__}, got {value!r}")
+    for name, settings in data.get("planner_overrides", {}).items():
+        if not isinstance(settings, dict):
+            raise UserError(
+                f"{path}: planner_overrides.{name} must be a mapping of settings, got {settings!r}"
+            )
     return data
 
 
@@ -129,6 +139,18 @@ def world_from_args(args: argparse.Namespace, config: dict[str, Any]) -> WorldCo
     return load_world_config(path) if path else None
 
 
+def check_planners(settings: EvalSettings) -> None:
+    """Build every planner of the run with its overrides, so that an unknown setting or a
+    bad value is refused before any episode runs."""
+    from cidjax.planning import make_planner, planner_names
+
+    for name in settings.planners or planner_names():
+        try:
+            make_planner(name, **settings.overrides_for(name))
+        except ValueError as error:
+            raise UserError(f"planner {name}: {error}") from error
+
+
 def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.report import report_markdown
     from cidjax.evaluation.runner import evaluate
@@ -136,8 +158,11 @@ def run(args: argparse.Namespace) -> int:
 
     config = load_eval_config(args.config)
     import_plugins([*config.get("plugins", []), *args.plugin])
-    settings = settings_from_args(args, config)
-    world_config = world_from_args(args, config)
+    with user_input():
+        settings = settings_from_args(args, config)
+        world_config = world_from_args(args, config)
+    check_planners(settings)
+    check_output_dir("--out", settings.out_dir)
     summary = evaluate(settings, world_config=world_config, show_progress=not args.quiet)
     title = f"{settings.suite} suite, seed {settings.seed}"
     print(report_markdown(summary["planners"], title, summary["per_scenario"]))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cidjax.commands import split_names
+from cidjax.commands import split_names, user_input
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -37,7 +37,8 @@ def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.report import report_markdown
 
     planners = split_names(args.planners) if args.planners else None
-    summary = pool_runs(args.runs, args.out, planners, args.paired_with)
+    with user_input():  # pool_runs checks the runs before it writes the pooled table
+        summary = pool_runs(args.runs, args.out, planners, args.paired_with)
     print(report_markdown(summary["planners"], summary["title"], summary["per_scenario"]))
     if "paired" in summary:
         ref = summary["paired_with"]

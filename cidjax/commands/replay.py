@@ -6,7 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from cidjax.commands import check_output_file
+from cidjax.commands import check_output_file, user_input
+from cidjax.errors import UserError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -40,16 +41,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.stride < 1:
-        raise ValueError(f"--stride must be >= 1, got {args.stride}")
+        raise UserError(f"--stride must be >= 1, got {args.stride}")
     check_output_file("--gif", args.gif, (".gif",))
     check_output_file("--json", args.json, (".json",))
 
     from cidjax.evaluation.animate import gif_name, write_episode_gif, write_episode_json
-    from cidjax.evaluation.replay import replay_episode
+    from cidjax.evaluation.replay import read_run, replay_episode, run_settings
     from cidjax.evaluation.store import MEASURED_KEYS
     from cidjax.plugins import import_plugins
 
     import_plugins(args.plugin)
+    with user_input():
+        episodes = run_settings(read_run(args.run), args.run, args.planner).episodes
+    if not 0 <= args.episode < episodes:
+        raise UserError(
+            f"--episode must be in 0..{episodes - 1} (the run's episodes), got {args.episode}"
+        )
     print(f"replaying {args.planner} episode {args.episode} of {args.run} ...", file=sys.stderr)
     replay = replay_episode(args.run, args.planner, args.episode)
     record = replay.record

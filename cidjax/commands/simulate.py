@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from cidjax.commands import check_output_file
+from cidjax.commands import check_output_file, user_input
+from cidjax.errors import UserError
 
 
 def register(subparsers) -> None:
@@ -40,14 +41,15 @@ def run(args: argparse.Namespace) -> int:
     from cidjax.world.export import episode_summary, write_record_json
 
     if args.seed < 0:
-        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+        raise UserError(f"--seed must be >= 0, got {args.seed}")
     config = load_world_config(args.config) if args.config else default_world_config()
     if args.steps is not None and not 1 <= args.steps <= 100_000:
-        raise ValueError(f"--steps must be in 1..100000, got {args.steps}")
+        raise UserError(f"--steps must be in 1..100000, got {args.steps}")
     check_output_file("--json", args.json, (".json",))
     check_output_file("--render", args.render, (".gif",))
     check_output_file("--strip", args.strip, (".png", ".pdf", ".svg"))
-    params = scenarios.sample_scenario(args.scenario, args.seed, config)
+    with user_input():
+        params = scenarios.sample_scenario(args.scenario, args.seed, config)
     num_steps = args.steps if args.steps is not None else config.max_steps
     print(f"simulating {args.scenario} seed {args.seed} ({num_steps} steps)...", file=sys.stderr)
     record = env.rollout(scenarios.episode_key(args.seed), params, config, num_steps=num_steps)

@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
+
+from cidjax.commands import check_output_dir
+from cidjax.errors import UserError
 
 
 def register(subparsers) -> None:
@@ -30,15 +35,29 @@ def register(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
+def check_workdir(workdir: Path, fingerprint: str) -> None:
+    """Refuse a --workdir that is a file or holds the run of another config."""
+    check_output_dir("--workdir", workdir)
+    metrics = workdir / "metrics.json"
+    previous = json.loads(metrics.read_text()).get("fingerprint") if metrics.is_file() else None
+    if previous not in (None, fingerprint):
+        raise UserError(
+            f"--workdir {workdir} holds a run of another config (fingerprint {previous} != "
+            f"{fingerprint}); use a fresh --workdir"
+        )
+
+
 def run(args: argparse.Namespace) -> int:
     import shutil
-    from pathlib import Path
 
     from cidjax.inference.config import load_config
     from cidjax.inference.train import train_and_evaluate
 
     config = load_config(args.config)
     workdir = Path(args.workdir or Path("runs") / Path(args.config).stem)
+    check_workdir(workdir, config.fingerprint())
+    if args.export is not None and Path(args.export).suffix != ".npz":
+        raise UserError(f"--export must end in .npz, got {args.export!r}")
     result = train_and_evaluate(config, workdir, cache_dir=args.cache_dir)
     test = result["test"]
     print(

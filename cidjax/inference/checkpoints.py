@@ -22,6 +22,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 from flax import nnx
 
+from cidjax.errors import UserError, UserFileNotFoundError
 from cidjax.inference.models import ModelConfig, check_windows, make_model
 from cidjax.io import atomic_path
 
@@ -126,7 +127,7 @@ def load_classifier(path: str | Path) -> Classifier:
     if path.is_dir():
         path = path / "classifier.npz"
     if not path.is_file():
-        raise FileNotFoundError(
+        raise UserFileNotFoundError(
             f"classifier checkpoint not found: {path} (train one with `cidjax train CONFIG`)"
         )
     try:
@@ -136,18 +137,18 @@ def load_classifier(path: str | Path) -> Classifier:
         prior = arrays.pop("prior")
         model = make_model(ModelConfig(**meta["model"]), seed=0)
     except (KeyError, ValueError, TypeError, OSError) as error:
-        raise ValueError(f"{path} is not a cidjax classifier file: {error}") from None
+        raise UserError(f"{path} is not a cidjax classifier file: {error}") from None
     expected = _flat_pure(nnx.state(model))
     if set(expected) != set(arrays):
         missing = sorted(set(expected) ^ set(arrays))
-        raise ValueError(f"{path}: weights do not match the model config (keys {missing[:3]})")
+        raise UserError(f"{path}: weights do not match the model config (keys {missing[:3]})")
     pure = nnx.to_pure_dict(nnx.state(model))
     flat, treedef = jax.tree_util.tree_flatten_with_path(pure)
     leaves = []
     for key_path, like in flat:
         value = arrays["param" + jax.tree_util.keystr(key_path)]
         if value.shape != np.shape(like):
-            raise ValueError(f"{path}: weight {jax.tree_util.keystr(key_path)} has wrong shape")
+            raise UserError(f"{path}: weight {jax.tree_util.keystr(key_path)} has wrong shape")
         leaves.append(jnp.asarray(value))
     state = nnx.state(model)
     nnx.replace_by_pure_dict(state, jax.tree.unflatten(treedef, leaves))

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import yaml
 
+from cidjax.errors import UserError, UserFileNotFoundError
+
 TASKS = ("intent", "style")
 OPTIMIZERS = ("adam", "adamw", "sgd")
 SCHEDULES = ("constant", "cosine", "warmup_cosine")
@@ -24,17 +26,17 @@ GENERATORS = ("world", "synthetic")
 
 def _choice(name, value, allowed):
     if value not in allowed:
-        raise ValueError(f"{name} must be one of {list(allowed)}; got {value!r}")
+        raise UserError(f"{name} must be one of {list(allowed)}; got {value!r}")
 
 
 def _positive(name, value):
     if not value > 0:
-        raise ValueError(f"{name} must be > 0; got {value!r}")
+        raise UserError(f"{name} must be > 0; got {value!r}")
 
 
 def _fractions(name, value, n):
     if len(value) != n or min(value) < 0 or abs(sum(value) - 1.0) > 1e-6:
-        raise ValueError(f"{name} must be {n} fractions >= 0 summing to 1; got {list(value)}")
+        raise UserError(f"{name} must be {n} fractions >= 0 summing to 1; got {list(value)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,7 +65,7 @@ class OptimizerSection:
         _choice("optimizer.schedule", self.schedule, SCHEDULES)
         _positive("optimizer.learning_rate", self.learning_rate)
         if self.weight_decay < 0 or self.grad_clip < 0 or self.warmup_epochs < 0:
-            raise ValueError(
+            raise UserError(
                 "optimizer.weight_decay, optimizer.grad_clip and optimizer.warmup_epochs "
                 "must be >= 0"
             )
@@ -104,16 +106,16 @@ class DatasetSpec:
         for name in ("num_episodes", "episode_steps", "num_vehicles", "window_stride"):
             _positive(f"dataset.{name}", getattr(self, name))
         if self.num_episodes < 3:
-            raise ValueError(
+            raise UserError(
                 f"dataset.num_episodes must be >= 3 (one per split); got {self.num_episodes}"
             )
         if self.episode_steps < 6:
-            raise ValueError(f"dataset.episode_steps must be >= 6; got {self.episode_steps}")
+            raise UserError(f"dataset.episode_steps must be >= 6; got {self.episode_steps}")
         _fractions("dataset.style_balance", self.style_balance, 4)
         _fractions("dataset.intent_balance", self.intent_balance, 3)
         _fractions("dataset.split", self.split, 3)
         if len(self.noise_std) != 2 or min(self.noise_std) < 0:
-            raise ValueError(
+            raise UserError(
                 f"dataset.noise_std must be [std_x, std_y] >= 0 (m); got {self.noise_std}"
             )
 
@@ -153,7 +155,7 @@ class TrainConfig:
         _positive("batch_size", self.batch_size)
         _positive("keep_checkpoints", self.keep_checkpoints)
         if not 0.0 < self.filter_forgetting <= 1.0:
-            raise ValueError(f"filter_forgetting must be in (0, 1]; got {self.filter_forgetting}")
+            raise UserError(f"filter_forgetting must be in (0, 1]; got {self.filter_forgetting}")
 
     @property
     def num_classes(self) -> int:
@@ -180,28 +182,28 @@ def _convert(name: str, tp, value):
     """Check/convert one YAML value to the annotated type, naming the key on error."""
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ValueError(f"{name} must be a mapping of {tp.__name__} keys; got {value!r}")
+            raise UserError(f"{name} must be a mapping of {tp.__name__} keys; got {value!r}")
         return from_dict(tp, value, prefix=f"{name}.")
     origin = typing.get_origin(tp)
     if origin is tuple:
         if not isinstance(value, list | tuple):
-            raise ValueError(f"{name} must be a list of numbers; got {value!r}")
+            raise UserError(f"{name} must be a list of numbers; got {value!r}")
         return tuple(_convert(f"{name}[{i}]", float, v) for i, v in enumerate(value))
     if tp is bool:
         if not isinstance(value, bool):
-            raise ValueError(f"{name} must be true/false; got {value!r}")
+            raise UserError(f"{name} must be true/false; got {value!r}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{name} must be an integer; got {value!r}")
+            raise UserError(f"{name} must be an integer; got {value!r}")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"{name} must be a number; got {value!r}")
+            raise UserError(f"{name} must be a number; got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ValueError(f"{name} must be a string; got {value!r}")
+            raise UserError(f"{name} must be a string; got {value!r}")
         return value
     raise TypeError(f"unsupported config type {tp} for {name}")
 
@@ -209,12 +211,12 @@ def _convert(name: str, tp, value):
 def from_dict(cls, data: dict, prefix: str = ""):
     """Build dataclass `cls` from a mapping, strictly (unknown key / wrong type -> ValueError)."""
     if not isinstance(data, dict):
-        raise ValueError(f"{prefix or 'config'} must be a mapping; got {type(data).__name__}")
+        raise UserError(f"{prefix or 'config'} must be a mapping; got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        raise ValueError(
+        raise UserError(
             f"unknown config key {prefix}{unknown[0]!s}; allowed keys: {sorted(fields)}"
         )
     kwargs = {}
@@ -225,7 +227,7 @@ def from_dict(cls, data: dict, prefix: str = ""):
                 and field.default_factory is dataclasses.MISSING
             )
             if no_default:
-                raise ValueError(f"missing required config key {prefix}{name}")
+                raise UserError(f"missing required config key {prefix}{name}")
             continue
         kwargs[name] = _convert(f"{prefix}{name}", hints[name], data[name])
     return cls(**kwargs)
@@ -235,9 +237,9 @@ def load_config(path: str | Path) -> TrainConfig:
     """Read a `TrainConfig` from a YAML file (FileNotFoundError / ValueError on bad input)."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"config file not found: {path}")
+        raise UserFileNotFoundError(f"config file not found: {path}")
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as error:
-        raise ValueError(f"config {path} is not valid YAML: {error}") from None
+        raise UserError(f"config {path} is not valid YAML: {error}") from None
     return from_dict(TrainConfig, data or {})

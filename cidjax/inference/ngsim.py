@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cidjax.errors import UserError, UserFileNotFoundError
 from cidjax.inference import features as feat
 from cidjax.types import STEP_SECONDS, Intent
 
@@ -83,16 +84,16 @@ class NgsimWindows:
 
 def _read(path: Path) -> dict[str, np.ndarray]:
     if not path.is_file():
-        raise FileNotFoundError(f"NGSIM file not found: {path}")
+        raise UserFileNotFoundError(f"NGSIM file not found: {path}")
     with path.open(newline="") as f:
         reader = csv.reader(f)
         try:
             header = [h.strip() for h in next(reader)]
         except StopIteration:
-            raise ValueError(f"{path}: empty file (no header)") from None
+            raise UserError(f"{path}: empty file (no header)") from None
         missing = [c for c in REQUIRED_COLUMNS if c not in header]
         if missing:
-            raise ValueError(f"{path}: missing NGSIM column(s) {missing}; header is {header}")
+            raise UserError(f"{path}: missing NGSIM column(s) {missing}; header is {header}")
         index = {
             c: header.index(c) for c in ("Vehicle_ID", "Frame_ID", "Local_X", "Local_Y", "Lane_ID")
         }
@@ -101,7 +102,7 @@ def _read(path: Path) -> dict[str, np.ndarray]:
             if not row or all(not cell.strip() for cell in row):
                 continue
             if len(row) != len(header):
-                raise ValueError(
+                raise UserError(
                     f"{path}:{line_no}: {len(row)} values, the header has {len(header)}"
                 )
             values = []
@@ -109,22 +110,22 @@ def _read(path: Path) -> dict[str, np.ndarray]:
                 try:
                     values.append(float(row[i]))
                 except ValueError:
-                    raise ValueError(
+                    raise UserError(
                         f"{path}:{line_no}: column {name} is not a number: {row[i]!r}"
                     ) from None
             rows.append(values)
     if not rows:
-        raise ValueError(f"{path}: no data rows")
+        raise UserError(f"{path}: no data rows")
     data = np.asarray(rows, np.float64)
     if not np.all(np.isfinite(data)):
         bad = int(np.argwhere(~np.isfinite(data))[0, 0]) + 2
-        raise ValueError(f"{path}:{bad}: non-finite value")
+        raise UserError(f"{path}:{bad}: non-finite value")
     out = dict(zip(index, data.T, strict=True))
     for name in ("Vehicle_ID", "Frame_ID", "Lane_ID"):
         if np.any(out[name] != np.round(out[name])):
-            raise ValueError(f"{path}: column {name} must hold integers")
+            raise UserError(f"{path}: column {name} must hold integers")
     if np.any(out["Lane_ID"] < 1):
-        raise ValueError(f"{path}: Lane_ID must be >= 1 (NGSIM lane 1 = leftmost)")
+        raise UserError(f"{path}: Lane_ID must be >= 1 (NGSIM lane 1 = leftmost)")
     return out
 
 
@@ -134,9 +135,9 @@ def load_ngsim(
     """Read an NGSIM trajectory CSV and return its labelled 1 s windows (see module doc)."""
     path = Path(path)
     if lane_width is not None and not lane_width > 0:
-        raise ValueError(f"lane_width must be > 0 (m); got {lane_width}")
+        raise UserError(f"lane_width must be > 0 (m); got {lane_width}")
     if not lead_s > 0:
-        raise ValueError(f"lead_s must be > 0 (s); got {lead_s}")
+        raise UserError(f"lead_s must be > 0 (s); got {lead_s}")
     d = _read(path)
     vid = d["Vehicle_ID"].astype(np.int64)
     frame = d["Frame_ID"].astype(np.int64)
@@ -148,7 +149,7 @@ def load_ngsim(
     dup = (vid[1:] == vid[:-1]) & (frame[1:] == frame[:-1])
     if np.any(dup):
         i = int(np.flatnonzero(dup)[0])
-        raise ValueError(f"{path}: Vehicle_ID {vid[i]} has Frame_ID {frame[i]} twice")
+        raise UserError(f"{path}: Vehicle_ID {vid[i]} has Frame_ID {frame[i]} twice")
 
     lane_ids = np.unique(lane)
     centres = {int(k): float(np.median(lx[lane == k])) for k in lane_ids}
@@ -158,7 +159,7 @@ def load_ngsim(
         step = np.diff(c) / np.maximum(np.diff(lane_ids), 1)
         lane_width = float(np.median(step)) * FEET if step.size else 12.0 * FEET
         if not lane_width > 0:
-            raise ValueError(f"{path}: cannot derive a lane width from Local_X; pass lane_width")
+            raise UserError(f"{path}: cannot derive a lane width from Local_X; pass lane_width")
     half_ft = 0.5 * lane_width / FEET
     x_ref = max(centres.values()) + half_ft
 
@@ -220,7 +221,7 @@ def load_ngsim(
             all_v.append(np.full(int(keep.sum()), vid[s], np.int32))
             all_t.append((grid[t_end[keep]] - frame.min()) * FRAME_SECONDS)
     if not all_w:
-        raise ValueError(f"{path}: no track has {feat.POSE_HISTORY} poses at 0.25 s (>= 1 s)")
+        raise UserError(f"{path}: no track has {feat.POSE_HISTORY} poses at 0.25 s (>= 1 s)")
     windows = np.concatenate(all_w).astype(np.float32)
     return NgsimWindows(
         windows=windows,

@@ -19,6 +19,7 @@ from typing import Any
 
 import yaml
 
+from cidjax.errors import UserError, UserFileNotFoundError
 from cidjax.io import atomic_write_text
 
 Range = tuple[float, float]
@@ -130,12 +131,12 @@ class WorldConfig:
 
     def __post_init__(self):
         if int(self.max_vehicles) != self.max_vehicles or self.max_vehicles < 1:
-            raise ValueError(f"world.max_vehicles must be an integer >= 1, got {self.max_vehicles}")
+            raise UserError(f"world.max_vehicles must be an integer >= 1, got {self.max_vehicles}")
         if int(self.substeps) != self.substeps or self.substeps < 1:
-            raise ValueError(f"world.substeps must be an integer >= 1, got {self.substeps}")
+            raise UserError(f"world.substeps must be an integer >= 1, got {self.substeps}")
         for name in ("step_s", "time_limit_s"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"world.{name} must be > 0, got {getattr(self, name)}")
+                raise UserError(f"world.{name} must be > 0, got {getattr(self, name)}")
         _check_positive(self.ego, "world.ego", skip=())
         for section in ("normal", "lon_erratic", "lat_erratic"):
             _check_ranges(getattr(self, section), f"world.{section}")
@@ -157,7 +158,7 @@ def _check_positive(section, prefix: str, skip: tuple[str, ...]) -> None:
         if field.name in skip:
             continue
         if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{prefix}.{field.name} must be a finite number > 0, got {value!r}")
+            raise UserError(f"{prefix}.{field.name} must be a finite number > 0, got {value!r}")
 
 
 def _check_ranges(section, prefix: str) -> None:
@@ -165,13 +166,13 @@ def _check_ranges(section, prefix: str) -> None:
         value = getattr(section, field.name)
         if isinstance(value, tuple):
             if len(value) != 2 or not all(math.isfinite(v) for v in value):
-                raise ValueError(f"{prefix}.{field.name} must be [lo, hi], got {list(value)}")
+                raise UserError(f"{prefix}.{field.name} must be [lo, hi], got {list(value)}")
             if value[0] > value[1] or value[0] < 0:
-                raise ValueError(
+                raise UserError(
                     f"{prefix}.{field.name} must be [lo, hi] with 0 <= lo <= hi, got {list(value)}"
                 )
         elif not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-            raise ValueError(f"{prefix}.{field.name} must be a finite number >= 0, got {value!r}")
+            raise UserError(f"{prefix}.{field.name} must be a finite number >= 0, got {value!r}")
 
 
 _SECTIONS = {
@@ -184,7 +185,7 @@ _SECTIONS = {
 
 def _build_section(cls, data: Any, prefix: str):
     if not isinstance(data, dict):
-        raise ValueError(f"{prefix} must be a mapping, got {type(data).__name__}")
+        raise UserError(f"{prefix} must be a mapping, got {type(data).__name__}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
     _check_keys(data, fields, prefix)
     kwargs = {}
@@ -192,14 +193,14 @@ def _build_section(cls, data: Any, prefix: str):
         kind = fields[name].type
         if kind == "Range":
             if not (isinstance(value, list | tuple) and len(value) == 2):
-                raise ValueError(f"{prefix}.{name} must be a list [lo, hi], got {value!r}")
+                raise UserError(f"{prefix}.{name} must be a list [lo, hi], got {value!r}")
             value = (float(value[0]), float(value[1]))
         elif kind == "int":
             if not isinstance(value, int) or isinstance(value, bool):
-                raise ValueError(f"{prefix}.{name} must be an integer, got {value!r}")
+                raise UserError(f"{prefix}.{name} must be an integer, got {value!r}")
         else:
             if not isinstance(value, int | float) or isinstance(value, bool):
-                raise ValueError(f"{prefix}.{name} must be a number, got {value!r}")
+                raise UserError(f"{prefix}.{name} must be a number, got {value!r}")
             value = float(value)
         kwargs[name] = value
     return cls(**kwargs)
@@ -208,16 +209,16 @@ def _build_section(cls, data: Any, prefix: str):
 def _check_keys(data: dict, allowed, prefix: str) -> None:
     unknown = sorted(set(data) - set(allowed))
     if unknown:
-        raise ValueError(f"unknown key(s) {unknown} in {prefix}; allowed: {sorted(allowed)}")
+        raise UserError(f"unknown key(s) {unknown} in {prefix}; allowed: {sorted(allowed)}")
     missing = sorted(set(allowed) - set(data))
     if missing:
-        raise ValueError(f"missing key(s) {missing} in {prefix}")
+        raise UserError(f"missing key(s) {missing} in {prefix}")
 
 
 def world_config_from_dict(data: dict[str, Any], source: str = "world config") -> WorldConfig:
     """Build a `WorldConfig` from a parsed YAML mapping; unknown keys are errors."""
     if not isinstance(data, dict):
-        raise ValueError(f"{source} must be a mapping at the top level")
+        raise UserError(f"{source} must be a mapping at the top level")
     _check_keys(data, {f.name for f in dataclasses.fields(WorldConfig)}, "world")
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
@@ -225,11 +226,11 @@ def world_config_from_dict(data: dict[str, Any], source: str = "world config") -
             kwargs[name] = _build_section(_SECTIONS[name], value, f"world.{name}")
         elif name in ("max_vehicles", "substeps"):
             if not isinstance(value, int) or isinstance(value, bool):
-                raise ValueError(f"world.{name} must be an integer, got {value!r}")
+                raise UserError(f"world.{name} must be an integer, got {value!r}")
             kwargs[name] = value
         else:
             if not isinstance(value, int | float) or isinstance(value, bool):
-                raise ValueError(f"world.{name} must be a number, got {value!r}")
+                raise UserError(f"world.{name} must be a number, got {value!r}")
             kwargs[name] = float(value)
     return WorldConfig(**kwargs)
 
@@ -238,7 +239,7 @@ def load_world_config(path: str | os.PathLike | None = None) -> WorldConfig:
     """Load a world config YAML (default: the shipped `configs/world/default.yaml`)."""
     path = Path(path) if path is not None else CONFIG_DIR / "default.yaml"
     if not path.is_file():
-        raise FileNotFoundError(f"world config not found: {path}")
+        raise UserFileNotFoundError(f"world config not found: {path}")
     with path.open() as handle:
         data = yaml.safe_load(handle) or {}
     return world_config_from_dict(data, source=str(path))

@@ -33,6 +33,7 @@ import numpy as np
 import yaml
 
 from cidjax import road as rd
+from cidjax.errors import UserError, UserFileNotFoundError
 from cidjax.types import Style
 from cidjax.world.config import WorldConfig, default_world_config
 from cidjax.world.types import ScenarioParams
@@ -89,31 +90,31 @@ class Scenario:
 
 def _check_keys(data: Any, allowed: set[str], where: str, required: set[str] = frozenset()):
     if not isinstance(data, dict):
-        raise ValueError(f"{where} must be a mapping, got {type(data).__name__}")
+        raise UserError(f"{where} must be a mapping, got {type(data).__name__}")
     unknown = sorted(set(data) - allowed)
     if unknown:
-        raise ValueError(f"unknown key(s) {unknown} in {where}; allowed: {sorted(allowed)}")
+        raise UserError(f"unknown key(s) {unknown} in {where}; allowed: {sorted(allowed)}")
     missing = sorted(set(required) - set(data))
     if missing:
-        raise ValueError(f"missing key(s) {missing} in {where}")
+        raise UserError(f"missing key(s) {missing} in {where}")
 
 
 def _validate_value(value: Any, where: str) -> None:
     if isinstance(value, bool):
-        raise ValueError(f"{where} must be a number or a sampler, got {value!r}")
+        raise UserError(f"{where} must be a number or a sampler, got {value!r}")
     if isinstance(value, int | float):
         return
     if isinstance(value, dict) and len(value) == 1:
         ((op, arg),) = value.items()
         if op in ("uniform", "randint"):
             if not (isinstance(arg, list) and len(arg) == 2 and arg[0] <= arg[1]):
-                raise ValueError(f"{where}.{op} must be [lo, hi] with lo <= hi, got {arg!r}")
+                raise UserError(f"{where}.{op} must be [lo, hi] with lo <= hi, got {arg!r}")
             return
         if op == "choice":
             if not (isinstance(arg, list) and arg):
-                raise ValueError(f"{where}.choice must be a non-empty list, got {arg!r}")
+                raise UserError(f"{where}.choice must be a non-empty list, got {arg!r}")
             return
-    raise ValueError(
+    raise UserError(
         f"{where} must be a number, {{uniform: [lo, hi]}}, {{randint: [lo, hi]}} or "
         f"{{choice: [...]}}, got {value!r}"
     )
@@ -134,7 +135,7 @@ def _draw(value: Any, rng: np.random.Generator):
 def _style_code(value: Any, where: str) -> int:
     if isinstance(value, str) and value.upper() in Style.__members__:
         return int(Style[value.upper()])
-    raise ValueError(f"{where} must be one of {list(Style.__members__)}, got {value!r}")
+    raise UserError(f"{where} must be one of {list(Style.__members__)}, got {value!r}")
 
 
 def _validate_road_spec(spec: Any, where: str) -> None:
@@ -142,7 +143,7 @@ def _validate_road_spec(spec: Any, where: str) -> None:
     for key, value in spec.items():
         if key in ("lane_start_x", "lane_end_x"):
             if not isinstance(value, list):
-                raise ValueError(f"{where}.{key} must be a list of numbers, got {value!r}")
+                raise UserError(f"{where}.{key} must be a list of numbers, got {value!r}")
         else:
             _validate_value(value, f"{where}.{key}")
 
@@ -161,7 +162,7 @@ def _validate(scenario: Scenario) -> None:
         for key, value in spec["ego"].items():
             _validate_value(value, f"scenario '{name}'.ego.{key}")
         if not isinstance(spec["vehicles"], list):
-            raise ValueError(f"scenario '{name}'.vehicles must be a list")
+            raise UserError(f"scenario '{name}'.vehicles must be a list")
         for i, vehicle in enumerate(spec["vehicles"]):
             where = f"scenario '{name}'.vehicles[{i}]"
             _check_keys(vehicle, _VEHICLE_KEYS, where, required={"style", "lane", "x"})
@@ -172,21 +173,21 @@ def _validate(scenario: Scenario) -> None:
                     _validate_value(value, f"{where}.{key}")
     elif scenario.kind == "mixture":
         if not (isinstance(spec["of"], list) and spec["of"]):
-            raise ValueError(f"scenario '{name}'.of must be a non-empty list of scenario names")
+            raise UserError(f"scenario '{name}'.of must be a non-empty list of scenario names")
         jitter = spec.get("jitter", {})
         _check_keys(jitter, _JITTER_KEYS, f"scenario '{name}'.jitter")
         for key, value in jitter.items():
             if key == "intensity":
                 if not (isinstance(value, list) and len(value) == 2 and 0 < value[0] <= value[1]):
-                    raise ValueError(
+                    raise UserError(
                         f"scenario '{name}'.jitter.intensity must be [lo, hi], 0 < lo <= hi"
                     )
             elif not (isinstance(value, int | float) and value >= 0):
-                raise ValueError(f"scenario '{name}'.jitter.{key} must be a number >= 0")
+                raise UserError(f"scenario '{name}'.jitter.{key} must be a number >= 0")
     else:
         roads = spec["roads"]
         if not (isinstance(roads, list) and roads):
-            raise ValueError(f"scenario '{name}'.roads must be a non-empty list of roads")
+            raise UserError(f"scenario '{name}'.roads must be a non-empty list of roads")
         for i, road in enumerate(roads):
             _validate_road_spec(road, f"scenario '{name}'.roads[{i}]")
         _check_keys(spec["ego"], _EGO_KEYS, f"scenario '{name}'.ego", required={"x", "lane"})
@@ -202,27 +203,25 @@ def _validate(scenario: Scenario) -> None:
                 _validate_value(traffic[key], f"scenario '{name}'.traffic.{key}")
         window = traffic["x"]
         if not (isinstance(window, list) and len(window) == 2 and window[0] < window[1]):
-            raise ValueError(f"scenario '{name}'.traffic.x must be [lo, hi] m relative to the ego")
+            raise UserError(f"scenario '{name}'.traffic.x must be [lo, hi] m relative to the ego")
 
 
 def load_scenario_file(path: str | Path) -> Scenario:
     """Load and validate one scenario YAML file."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"scenario file not found: {path}")
+        raise UserFileNotFoundError(f"scenario file not found: {path}")
     with path.open() as handle:
         spec = yaml.safe_load(handle)
     if not isinstance(spec, dict):
-        raise ValueError(f"scenario file {path} must hold a mapping")
+        raise UserError(f"scenario file {path} must hold a mapping")
     name = spec.get("name", path.stem)
     kind = spec.get("kind", "fixed")
     if kind not in _KIND_KEYS:
-        raise ValueError(
-            f"scenario '{name}'.kind must be one of {sorted(_KIND_KEYS)}, got {kind!r}"
-        )
+        raise UserError(f"scenario '{name}'.kind must be one of {sorted(_KIND_KEYS)}, got {kind!r}")
     description = spec.get("description", "")
     if not isinstance(description, str):
-        raise ValueError(f"scenario '{name}'.description must be a string")
+        raise UserError(f"scenario '{name}'.description must be a string")
     scenario = Scenario(
         name=str(name), description=" ".join(description.split()), kind=kind, spec=spec
     )
@@ -258,7 +257,7 @@ def get_scenario(name: str) -> Scenario:
     """The shipped scenario `name`; unknown names list the known ones."""
     registry = _registry()
     if name not in registry:
-        raise ValueError(
+        raise UserError(
             f"unknown scenario {name!r}; known scenarios: {', '.join(sorted(registry))}"
         )
     return registry[name]
@@ -282,7 +281,7 @@ def _make_road(spec: dict, rng: np.random.Generator, where: str) -> rd.Road:
     try:
         return rd.make_road(**kwargs)
     except ValueError as error:
-        raise ValueError(f"{where}: {error}") from None
+        raise UserError(f"{where}: {error}") from None
 
 
 @dataclasses.dataclass
@@ -384,7 +383,7 @@ def build_scenario_params(
     ]
     num = config.max_vehicles
     if not 1 <= len(records) <= num:
-        raise ValueError(
+        raise UserError(
             f"scenario '{name}' has {len(records)} vehicles (ego included); allowed 1..{num} "
             f"(world.max_vehicles)"
         )
@@ -394,24 +393,24 @@ def build_scenario_params(
         where = f"scenario '{name}'.{'ego' if i == 0 else f'vehicles[{i - 1}]'}"
         for key in ("x", "speed", "y_offset", "length", "width", "intensity"):
             if not math.isfinite(getattr(v, key)):
-                raise ValueError(f"{where}.{key} must be finite, got {getattr(v, key)}")
+                raise UserError(f"{where}.{key} must be finite, got {getattr(v, key)}")
         if v.speed < 0:
-            raise ValueError(f"{where}.speed must be >= 0 m/s, got {v.speed}")
+            raise UserError(f"{where}.speed must be >= 0 m/s, got {v.speed}")
         if math.isfinite(v.desired_speed) and v.desired_speed <= 0:
-            raise ValueError(f"{where}.desired_speed must be > 0 m/s, got {v.desired_speed}")
+            raise UserError(f"{where}.desired_speed must be > 0 m/s, got {v.desired_speed}")
         if v.length <= 0 or v.width <= 0:
-            raise ValueError(f"{where}.length and width must be > 0 m")
+            raise UserError(f"{where}.length and width must be > 0 m")
         if v.intensity < 0:
-            raise ValueError(f"{where}.intensity must be >= 0, got {v.intensity}")
+            raise UserError(f"{where}.intensity must be >= 0, got {v.intensity}")
         if isinstance(v.lane, bool) or int(v.lane) != v.lane:
-            raise ValueError(f"{where}.lane must be an integer, got {v.lane!r}")
+            raise UserError(f"{where}.lane must be an integer, got {v.lane!r}")
         v.lane = int(v.lane)
         if not 0.0 <= v.x <= float(road_np.length):
-            raise ValueError(f"{where}.x={v.x} is off the road [0, {float(road_np.length)}] m")
+            raise UserError(f"{where}.x={v.x} is off the road [0, {float(road_np.length)}] m")
         if not _lane_exists_host(road_np, v.lane, v.x):
-            raise ValueError(f"{where}.lane={v.lane} does not exist at x={v.x} m")
+            raise UserError(f"{where}.lane={v.lane} does not exist at x={v.x} m")
         if abs(v.y_offset) > 0.5 * lane_width:
-            raise ValueError(f"{where}.y_offset must be within +-{0.5 * lane_width} m")
+            raise UserError(f"{where}.y_offset must be within +-{0.5 * lane_width} m")
     x = np.array([v.x for v in records], np.float32)
     y = np.array([(v.lane + 0.5) * lane_width + v.y_offset for v in records], np.float32)
     length = np.array([v.length for v in records], np.float32)
@@ -422,7 +421,7 @@ def build_scenario_params(
     if overlap.any():
         i, j = (int(k) for k in np.argwhere(overlap)[0])
         names = ["ego" if k == 0 else f"vehicles[{k - 1}]" for k in (i, j)]
-        raise ValueError(
+        raise UserError(
             f"scenario '{name}': {names[0]} and {names[1]} overlap at the start (x, lane): "
             f"({x[i]:.1f} m, {records[i].lane}) and ({x[j]:.1f} m, {records[j].lane})"
         )
@@ -475,7 +474,7 @@ def sample_scenario(name: str, seed: int, config: WorldConfig | None = None) -> 
     """The `ScenarioParams` of episode (name, seed), validated. Host-side."""
     config = config or default_world_config()
     if isinstance(seed, bool) or int(seed) != seed or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        raise UserError(f"seed must be a non-negative integer, got {seed!r}")
     scenario = get_scenario(name)
     rng = _rng(scenario.name, seed)
     if scenario.kind == "mixture":
