@@ -11,8 +11,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from collections.abc import Callable
 from typing import Any, TypeVar
 
+from cidjax.errors import UserError
 from cidjax.planning import PLANNER_CONFIG_DIR, read_planner_config
 
 CONFIG_DIR = PLANNER_CONFIG_DIR
@@ -81,12 +83,12 @@ class ReactiveConfig:
             self, positive=("desired_speed_factor", "brake_decel", "accel", "command_horizon_s")
         )
         if not self.stop_gap_m <= self.near_gap_m <= self.far_gap_m:
-            raise ValueError(
+            raise UserError(
                 "ReactiveConfig: need stop_gap_m <= near_gap_m <= far_gap_m, got "
                 f"{self.stop_gap_m}, {self.near_gap_m}, {self.far_gap_m}"
             )
         if self.near_headway_s > self.far_headway_s:
-            raise ValueError(
+            raise UserError(
                 f"ReactiveConfig: near_headway_s={self.near_headway_s} must be <= "
                 f"far_headway_s={self.far_headway_s}"
             )
@@ -173,14 +175,14 @@ class SimMobilityConfig:
             value = getattr(self, name)
             names = CF_PARAMETER_NAMES if size == 4 else GAP_PARAMETER_NAMES
             if not isinstance(value, tuple) or len(value) != size:
-                raise ValueError(
+                raise UserError(
                     f"SimMobilityConfig.{name} must be a list of {size} numbers "
                     f"({', '.join(names)}), got {value!r}"
                 )
             if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in value):
-                raise ValueError(f"SimMobilityConfig.{name} must be finite numbers, got {value}")
+                raise UserError(f"SimMobilityConfig.{name} must be finite numbers, got {value}")
             if size == 5 and value[4] < 0:
-                raise ValueError(f"SimMobilityConfig.{name}: sigma must be >= 0, got {value[4]}")
+                raise UserError(f"SimMobilityConfig.{name}: sigma must be >= 0, got {value[4]}")
         _check_numbers(
             self,
             positive=(
@@ -193,12 +195,12 @@ class SimMobilityConfig:
             ),
         )
         if not self.headway_lower_s < self.headway_upper_s:
-            raise ValueError(
+            raise UserError(
                 f"SimMobilityConfig: headway_lower_s={self.headway_lower_s} must be < "
                 f"headway_upper_s={self.headway_upper_s}"
             )
         if self.normal_decel > self.max_decel:
-            raise ValueError(
+            raise UserError(
                 f"SimMobilityConfig: normal_decel={self.normal_decel} must be <= "
                 f"max_decel={self.max_decel}"
             )
@@ -211,33 +213,33 @@ def _check_numbers(config: Any, positive: tuple[str, ...]) -> None:
         value = getattr(config, field.name)
         if field.type in ("bool", bool):
             if not isinstance(value, bool):
-                raise ValueError(f"{kind}.{field.name} must be true or false, got {value!r}")
+                raise UserError(f"{kind}.{field.name} must be true or false, got {value!r}")
             continue
         if isinstance(value, tuple):
             continue
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"{kind}.{field.name} must be a number, got {value!r}")
+            raise UserError(f"{kind}.{field.name} must be a number, got {value!r}")
         if not math.isfinite(value) or value < 0:
-            raise ValueError(f"{kind}.{field.name} must be finite and >= 0, got {value!r}")
+            raise UserError(f"{kind}.{field.name} must be finite and >= 0, got {value!r}")
         if field.name in positive and value <= 0:
-            raise ValueError(f"{kind}.{field.name} must be > 0, got {value!r}")
+            raise UserError(f"{kind}.{field.name} must be > 0, got {value!r}")
 
 
 ConfigT = TypeVar("ConfigT", ReactiveConfig, SimMobilityConfig)
 
 
 def config_from_dict(cls: type[ConfigT], values: dict[str, Any], source: str = "config"):
-    """A `cls` from a mapping; unknown or missing keys -> ValueError naming them."""
+    """A `cls` from a mapping; unknown or missing keys -> UserError naming them."""
     fields = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - fields)
     if unknown:
-        raise ValueError(
+        raise UserError(
             f"{source}: unknown {cls.__name__} setting(s) {', '.join(unknown)}; "
             f"allowed: {', '.join(sorted(fields))}"
         )
     missing = sorted(fields - set(values))
     if missing:
-        raise ValueError(f"{source}: missing {cls.__name__} setting(s) {', '.join(missing)}")
+        raise UserError(f"{source}: missing {cls.__name__} setting(s) {', '.join(missing)}")
     clean = {k: tuple(float(x) for x in v) if isinstance(v, list) else v for k, v in values.items()}
     for key, value in clean.items():
         if isinstance(value, int) and not isinstance(value, bool):
@@ -250,7 +252,40 @@ def load_config(cls: type[ConfigT], name_or_path: str | os.PathLike, **overrides
 
     Raises:
       FileNotFoundError: no such config file.
-      ValueError: unknown / missing keys or bad values (named).
+      UserError (a ValueError): unknown / missing keys or bad values (named).
     """
     path, values = read_planner_config(name_or_path)
     return config_from_dict(cls, {**values, **overrides}, source=str(path))
+
+
+PlannerT = TypeVar("PlannerT")
+
+
+def baseline_factory(
+    planner_cls: Callable[..., PlannerT], config_cls: type[ConfigT], config_name: str
+) -> Callable[..., PlannerT]:
+    """The planner factory `make_<config_name>_planner(**overrides)`: `planner_cls` with
+    `configs/planners/<config_name>.yaml` plus `overrides` (`config_cls` fields), or
+    `config=` a ready `config_cls` (overrides then replace its fields)."""
+
+    def make(**overrides: Any) -> PlannerT:
+        config = overrides.pop("config", None)
+        if config is None:
+            config = load_config(config_cls, config_name, **overrides)
+        elif overrides:
+            unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(config_cls)})
+            if unknown:
+                raise UserError(f"unknown {config_cls.__name__} setting(s) {', '.join(unknown)}")
+            config = dataclasses.replace(config, **overrides)
+        if not isinstance(config, config_cls):
+            raise UserError(f"config must be a {config_cls.__name__}, got {type(config).__name__}")
+        return planner_cls(config=config)
+
+    make.__name__ = make.__qualname__ = f"make_{config_name}_planner"
+    make.__module__ = planner_cls.__module__
+    make.__doc__ = (
+        f"`{config_name}`: the planner with `configs/planners/{config_name}.yaml` plus "
+        f"`overrides` (`{config_cls.__name__}` fields), or `config=` a ready "
+        f"`{config_cls.__name__}`."
+    )
+    return make

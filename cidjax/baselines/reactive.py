@@ -24,7 +24,6 @@ It sets its own speed (`SpeedMode.TARGET_SPEED`) and ignores the inferred belief
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -32,7 +31,7 @@ import jax.numpy as jnp
 from cidjax import road as rd
 from cidjax.baselines import common
 from cidjax.baselines.common import CURRENT, LEFT, RIGHT, BaselineState
-from cidjax.baselines.config import ReactiveConfig, load_config
+from cidjax.baselines.config import ReactiveConfig, baseline_factory
 from cidjax.interface import EgoCommand
 from cidjax.planning import PlannerInputs, check_input_shapes
 from cidjax.road import Road
@@ -135,14 +134,4 @@ class ReactivePlanner:
         return common.speed_command(action, target_speed), new_state, info
 
 
-def make_reactive_planner(**overrides: Any) -> ReactivePlanner:
-    """`reactive`: the planner with `configs/planners/reactive.yaml` plus `overrides`
-    (`ReactiveConfig` fields), or `config=` a ready `ReactiveConfig`."""
-    config = overrides.pop("config", None)
-    if config is None:
-        config = load_config(ReactiveConfig, "reactive", **overrides)
-    elif overrides:
-        config = dataclasses.replace(config, **overrides)
-    if not isinstance(config, ReactiveConfig):
-        raise ValueError(f"config must be a ReactiveConfig, got {type(config).__name__}")
-    return ReactivePlanner(config=config)
+make_reactive_planner = baseline_factory(ReactivePlanner, ReactiveConfig, "reactive")

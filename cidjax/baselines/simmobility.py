@@ -40,14 +40,13 @@ ignores the inferred beliefs.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 
 from cidjax.baselines import common
 from cidjax.baselines.common import CURRENT, LEFT, RIGHT, BaselineState
-from cidjax.baselines.config import SimMobilityConfig, load_config
+from cidjax.baselines.config import SimMobilityConfig, baseline_factory
 from cidjax.interface import EgoCommand
 from cidjax.planning import PlannerInputs, check_input_shapes
 from cidjax.road import Road
@@ -237,14 +236,4 @@ class SimMobilityPlanner:
         return common.speed_command(action, target_speed), new_state, info
 
 
-def make_simmobility_planner(**overrides: Any) -> SimMobilityPlanner:
-    """`simmobility`: the planner with `configs/planners/simmobility.yaml` plus
-    `overrides` (`SimMobilityConfig` fields), or `config=` a ready `SimMobilityConfig`."""
-    config = overrides.pop("config", None)
-    if config is None:
-        config = load_config(SimMobilityConfig, "simmobility", **overrides)
-    elif overrides:
-        config = dataclasses.replace(config, **overrides)
-    if not isinstance(config, SimMobilityConfig):
-        raise ValueError(f"config must be a SimMobilityConfig, got {type(config).__name__}")
-    return SimMobilityPlanner(config=config)
+make_simmobility_planner = baseline_factory(SimMobilityPlanner, SimMobilityConfig, "simmobility")
