@@ -49,11 +49,12 @@ HISTORY_STEPS = 4
 """Length of the pose history the classifiers and the predictor read (1 s)."""
 
 
-def style_is_longitudinally_erratic(style: int) -> bool:
-    """True for LONGITUDINALLY_ERRATIC and BOTH_ERRATIC (host-side helper)."""
-    return int(style) in (Style.LONGITUDINALLY_ERRATIC, Style.BOTH_ERRATIC)
+def is_lon_erratic(style):
+    """Longitudinally erratic: `style` (a `Style` code, a Python int or an int array of any
+    shape) is LONGITUDINALLY_ERRATIC or BOTH_ERRATIC; bool, or a bool array of its shape."""
+    return (style == Style.LONGITUDINALLY_ERRATIC) | (style == Style.BOTH_ERRATIC)
 
 
-def style_is_laterally_erratic(style: int) -> bool:
-    """True for LATERALLY_ERRATIC and BOTH_ERRATIC (host-side helper)."""
-    return int(style) in (Style.LATERALLY_ERRATIC, Style.BOTH_ERRATIC)
+def is_lat_erratic(style):
+    """Laterally erratic: `style` is LATERALLY_ERRATIC or BOTH_ERRATIC (as `is_lon_erratic`)."""
+    return (style == Style.LATERALLY_ERRATIC) | (style == Style.BOTH_ERRATIC)

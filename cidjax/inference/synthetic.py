@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from cidjax.road import Road, make_road
-from cidjax.types import STEP_SECONDS, Intent, Style
+from cidjax.types import STEP_SECONDS, Intent, is_lat_erratic, is_lon_erratic
 
 
 @flax.struct.dataclass
@@ -50,8 +50,8 @@ def _driver(key, style, num_steps: int, road: Road):
     w = road.lane_width
     n = road.num_lanes
     keys = jax.random.split(key, 8)
-    lon = (style == Style.LONGITUDINALLY_ERRATIC) | (style == Style.BOTH_ERRATIC)
-    lat = (style == Style.LATERALLY_ERRATIC) | (style == Style.BOTH_ERRATIC)
+    lon = is_lon_erratic(style)
+    lat = is_lat_erratic(style)
     v0 = jax.random.uniform(keys[0], (), minval=8.0, maxval=16.0)
     lane0 = jax.random.randint(keys[1], (), 0, n)
     amp = jnp.where(lat, jax.random.uniform(keys[2], (), minval=0.5, maxval=1.1), 0.0)

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 from cidjax import road as rd
 from cidjax import trajectory as tj
 from cidjax.geometry import MAX_SLIP_SLOPE, pairwise_overlaps, velocity_heading
-from cidjax.types import Action, Intent, Style
+from cidjax.types import Action, Intent, Style, is_lat_erratic, is_lon_erratic
 from cidjax.world import ego as ego_lib
 from cidjax.world.config import WorldConfig
 from cidjax.world.drivers import erratic, lateral, mobil
@@ -158,14 +158,6 @@ def observe(state: WorldState) -> Observation:
     )
 
 
-def _is_lon_erratic(style):
-    return (style == Style.LONGITUDINALLY_ERRATIC) | (style == Style.BOTH_ERRATIC)
-
-
-def _is_lat_erratic(style):
-    return (style == Style.LATERALLY_ERRATIC) | (style == Style.BOTH_ERRATIC)
-
-
 def _lane_targets(state: WorldState):
     """(lc_to_y, lc_active) with the ego's entry taken from its target lane, so that the
     exo drivers see the lane the ego is moving into."""
@@ -223,7 +215,7 @@ def _lane_decisions(key, state: WorldState, style, config: WorldConfig) -> World
     free = state.valid & is_exo & ~state.lc_active
     occ_a, occ_b = lateral.occupied_lanes(road, state.y, *_lane_targets(state))
     drops = rd.distance_to_lane_end(road, occ_a, state.x) < n.mandatory_distance
-    lat_err = _is_lat_erratic(style)
+    lat_err = is_lat_erratic(style)
     mobil_ok = free & ((style == Style.NORMAL) & (state.lc_cooldown <= 0.0) | (~lat_err & drops))
     start_m, lane_m = mobil.mobil_decisions(
         road, state.x, state.speed, state.length, state.valid, occ_a, occ_b, params, mobil_ok, n
@@ -267,8 +259,8 @@ def _substep(state: WorldState, fresh, plan: ego_lib.EgoPlan, tau, style, config
     road = state.road
     params = state.driver
     n, lon = config.normal, config.lon_erratic
-    lon_err = _is_lon_erratic(style)
-    lat_err = _is_lat_erratic(style)
+    lon_err = is_lon_erratic(style)
+    lat_err = is_lat_erratic(style)
     x, y, speed, valid = state.x, state.y, state.speed, state.valid
 
     # Longitudinal: IDM, or erratic manoeuvres capped by emergency car following.
