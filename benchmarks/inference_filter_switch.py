@@ -30,8 +30,8 @@ from cidjax.inference import (
 from cidjax.inference.features import window_features
 from cidjax.interface import EgoCommand, SpeedMode
 from cidjax.types import STEP_SECONDS, Action
+from cidjax.world import rollout_batch
 from cidjax.world.config import default_world_config
-from cidjax.world.env import rollout_batch
 from cidjax.world.scenarios import episode_keys, sample_suite
 
 
@@ -99,7 +99,7 @@ def main() -> None:
     config = default_world_config()
     scenarios = sample_suite("scenario-5", seeds, config)
     rec = rollout_batch(
-        episode_keys(seeds), scenarios, config, policy_fn=hold_back_policy, num_steps=args.steps
+        episode_keys(seeds), scenarios, config, hold_back_policy, num_steps=args.steps
     )
     alive_s = np.asarray(rec.alive).sum(1) * STEP_SECONDS
     clf = load_default_classifiers()

@@ -1,6 +1,6 @@
 """World steps per second at several batch sizes (jitted lax.scan rollout, vmapped).
 
-For each batch size B the script compiles `cidjax.world.env.rollout_batch` for B episodes
+For each batch size B the script compiles `cidjax.world.rollout_batch` for B episodes
 of `--steps` steps (compile time reported separately), runs it `--repeats` times and
 reports the best wall time, world steps per second (B x steps / time) and the
 per-episode throughput ratio against batch 1 measured in the same run.
@@ -15,6 +15,7 @@ episodes with distinct keys (host sampling is not what is measured).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 
@@ -40,7 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     import jax
     import jax.numpy as jnp
 
-    from cidjax.world import env, scenarios
+    import cidjax.world as world
+    from cidjax.world import scenarios
     from cidjax.world.config import default_world_config
 
     config = default_world_config()
@@ -55,9 +57,10 @@ def main(argv: list[str] | None = None) -> int:
         suite = jax.tree.map(lambda a, r=reps, b=batch: jnp.concatenate([a] * r)[:b], base)
         keys = jax.random.split(jax.random.PRNGKey(args.seed), batch)
         t0 = time.perf_counter()
-        compiled = env.rollout_batch.lower(
-            keys, suite, config, num_steps=args.steps, chunk_size=args.chunk
-        ).compile()
+        run = functools.partial(
+            world.rollout_batch, config=config, num_steps=args.steps, chunk_size=args.chunk
+        )
+        compiled = jax.jit(run).lower(keys, suite).compile()
         compile_s = time.perf_counter() - t0
         best = float("inf")
         for _ in range(args.repeats):

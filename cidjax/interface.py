@@ -10,6 +10,8 @@ comes from `jax.vmap`); `V` is the fixed maximum number of vehicles, index 0 the
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
+from typing import Any, Protocol, runtime_checkable
 
 import flax.struct
 import jax
@@ -106,8 +108,7 @@ class Observation:
         x = jnp.asarray(x, jnp.float32)
         v = x.shape[-1]
         y = jnp.asarray(y, jnp.float32)
-        if ego_target_lane is None:
-            ego_target_lane = lane_index(road, y[0])
+        target = lane_index(road, y[0]) if ego_target_lane is None else ego_target_lane
         return cls(
             road=road,
             time_s=jnp.float32(time_s),
@@ -119,7 +120,7 @@ class Observation:
             length=jnp.full(v, length, jnp.float32),
             width=jnp.full(v, width, jnp.float32),
             valid=jnp.ones(v, bool) if valid is None else jnp.asarray(valid, bool),
-            ego_target_lane=jnp.asarray(ego_target_lane, jnp.int32),
+            ego_target_lane=jnp.asarray(target, jnp.int32),
             ego_lateral_speed=jnp.float32(0.0),
             ego_lateral_accel=jnp.float32(0.0),
         )
@@ -155,3 +156,69 @@ def apply_ego_action(
     executed = jnp.where(is_change, allowed, True)
     new_target = jnp.where(is_change & allowed, candidate, target_lane).astype(jnp.int32)
     return new_target, executed
+
+
+PolicyFn = Callable[[jax.Array, Observation], EgoCommand]
+"""`policy_fn(key, obs) -> EgoCommand`, unbatched, jit-compatible: a stateless agent."""
+
+
+def lane_keep_policy(key: jax.Array, obs: Observation) -> EgoCommand:
+    """The built-in ego policy: always LANE_KEEP with the default TTC speed rule."""
+    del key, obs
+    return EgoCommand.lane(Action.LANE_KEEP)
+
+
+@runtime_checkable
+class AgentProtocol(Protocol):
+    """What drives the ego in any world: a pytree (its arrays are traced, its static
+    settings live in the tree structure) with two pure, unbatched, jit- and vmap-able
+    functions. `cidjax.planning.Agent` (inference plus a planner) and `PolicyAgent` are
+    the shipped ones; a world calls `act` every 0.25 s with what it observes."""
+
+    def init(self, road: Road, key: jax.Array) -> Any:
+        """The agent's state before its first observation of an episode on `road`."""
+        ...
+
+    def act(
+        self, key: jax.Array, state: Any, obs: Observation
+    ) -> tuple[EgoCommand, Any, dict[str, jax.Array]]:
+        """One decision: the command, the new state and an info dict of arrays (fixed
+        keys per agent, so that the steps of an episode and batches of episodes stack)."""
+        ...
+
+
+@flax.struct.dataclass
+class PolicyAgent:
+    """A stateless `PolicyFn` as an agent (no state, no info)."""
+
+    policy: PolicyFn = flax.struct.field(pytree_node=False)
+
+    def init(self, road: Road, key: jax.Array) -> tuple[()]:
+        del road, key
+        return ()
+
+    def act(
+        self, key: jax.Array, state: tuple[()], obs: Observation
+    ) -> tuple[EgoCommand, tuple[()], dict[str, jax.Array]]:
+        return self.policy(key, obs), state, {}
+
+
+LANE_KEEP_AGENT = PolicyAgent(lane_keep_policy)
+"""The built-in ego: always LANE_KEEP with the default speed rule."""
+
+
+def as_agent(agent_or_policy: AgentProtocol | PolicyFn) -> AgentProtocol:
+    """`agent_or_policy` as an agent: an object with `init`/`act` as is, a bare
+    `policy_fn(key, obs)` wrapped in `PolicyAgent`.
+
+    Raises:
+      TypeError: neither an agent nor a callable.
+    """
+    if hasattr(agent_or_policy, "act") and hasattr(agent_or_policy, "init"):
+        return agent_or_policy
+    if callable(agent_or_policy):
+        return PolicyAgent(agent_or_policy)
+    raise TypeError(
+        "expected an agent (init(road, key), act(key, state, obs)) or a policy_fn(key, obs) "
+        f"-> EgoCommand, got {type(agent_or_policy).__name__}"
+    )

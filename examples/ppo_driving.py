@@ -28,8 +28,8 @@ from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import train as ppo
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+import cidjax.world as world
 from cidjax.io import atomic_write_json
-from cidjax.world import env as world_env
 from cidjax.world.brax_env import DrivingEnv
 from cidjax.world.export import episode_summary
 from cidjax.world.render import render_gif
@@ -146,7 +146,7 @@ def main() -> None:
     if args.gif:
         policy = eval_env.world_policy(lambda obs, key: inference(obs, key)[0])
         scenario = jax.tree.map(lambda leaf: leaf[0], eval_env.bank)
-        record = world_env.rollout(keys[0], scenario, eval_env.config, policy)
+        record = world.rollout(keys[0], scenario, eval_env.config, policy)
         frames = render_gif(record, args.gif, progress=False)
         print(episode_summary(record, "trained policy"), f"({frames} frames in {args.gif})")
 

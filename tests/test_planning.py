@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from flax import struct
 
-from cidjax import planning
+from cidjax.planning import planner as planning
 
 
 @struct.dataclass

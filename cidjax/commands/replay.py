@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         )
     print(f"replaying {args.planner} episode {args.episode} of {args.run} ...", file=sys.stderr)
     replay = replay_episode(args.run, args.planner, args.episode)
-    record = replay.record
+    record = replay.result.as_dict()
     print(
         f"{record['planner']} episode {record['episode']} ({record['scenario']}, scenario seed "
         f"{record['scenario_seed']}): {record['outcome']}, travel time "
@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
         write_episode_json(args.json, replay.trace)
         print(f"wrote {args.json}", file=sys.stderr)
     if not args.no_gif:
-        path = args.gif or Path(args.run) / "gifs" / gif_name(record)
+        path = args.gif or Path(args.run) / "gifs" / gif_name(replay.result)
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         write_episode_gif(path, replay.trace, stride=args.stride)
         print(f"wrote {path}", file=sys.stderr)

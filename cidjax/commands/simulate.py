@@ -36,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
 
     import jax
 
-    from cidjax.world import env, scenarios
+    from cidjax.world import rollout, scenarios
     from cidjax.world.config import default_world_config, load_world_config
     from cidjax.world.export import episode_summary, write_record_json
 
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
         params = scenarios.sample_scenario(args.scenario, args.seed, config)
     num_steps = args.steps if args.steps is not None else config.max_steps
     print(f"simulating {args.scenario} seed {args.seed} ({num_steps} steps)...", file=sys.stderr)
-    record = env.rollout(scenarios.episode_key(args.seed), params, config, num_steps=num_steps)
+    record = rollout(scenarios.episode_key(args.seed), params, config, num_steps=num_steps)
     record = jax.device_get(record)
     print(episode_summary(record, f"{args.scenario} seed {args.seed}"))
     if args.json:

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from cidjax.evaluation.runner import (
+    EpisodeResult,
     EpisodeTrace,
     EvalSettings,
     fingerprint,
@@ -39,14 +40,14 @@ class Replay:
     """One replayed episode.
 
     Attributes:
-      record: the replay's episode record (the fields of an `episodes.jsonl` line).
-      stored: the run's own record of the episode, or None if the run has not reached it.
-      trace: the replay's frames and beliefs, for `animate.write_episode_gif`.
-      mismatches: the fields of `store.episode_result` in which `record` and
+      result: the replay's episode result.
+      stored: the run's own line of the episode, or None if the run has not reached it.
+      trace: the replay's record and beliefs, for `animate.write_episode_gif`.
+      mismatches: the fields of `store.episode_result` in which `result` and
         `stored` differ (sorted).
     """
 
-    record: dict[str, Any]
+    result: EpisodeResult
     stored: dict[str, Any] | None
     trace: EpisodeTrace
     mismatches: tuple[str, ...]
@@ -130,18 +131,18 @@ def replay_episode(
         f"run folder {run_dir}",
         hint="replay it with the code, world and classifiers that wrote it",
     )
-    records, traces, _ = run_episodes(
+    results, traces, _ = run_episodes(
         planner, settings, [int(episode)], world_config, classifiers, keep_trace=lambda r: True
     )
     episodes_path = Path(run_dir) / EPISODES_FILE
     stored = None
     if episodes_path.exists():
         stored = read_episode_records(episodes_path).get((planner, int(episode)))
-    record = records[0]
+    result = results[0]
     mismatches = ()
     if stored is not None:
-        ours, theirs = episode_result(record), episode_result(stored)
+        ours, theirs = episode_result(result.as_dict()), episode_result(stored)
         mismatches = tuple(
             sorted(f for f in ours.keys() | theirs.keys() if ours.get(f) != theirs.get(f))
         )
-    return Replay(record=record, stored=stored, trace=traces[0], mismatches=mismatches)
+    return Replay(result=result, stored=stored, trace=traces[0], mismatches=mismatches)

@@ -22,14 +22,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from cidjax import __version__
-from cidjax.evaluation import loop
 from cidjax.evaluation.metrics import summarize_by_scenario, summarize_planner
 from cidjax.evaluation.report import write_report
 from cidjax.evaluation.store import WORLD_FILE, EpisodeStore
-from cidjax.planning import make_planner, planner_names
+from cidjax.planning import make_agent, make_planner, planner_names
+from cidjax.world import loop as world_loop
 from cidjax.world import scenarios as world_scenarios
 from cidjax.world.config import WorldConfig, default_world_config, save_world_config
-from cidjax.world.types import Outcome
+from cidjax.world.loop import trim_record
+from cidjax.world.types import EpisodeRecord, Outcome
 
 SUITES = ("adversarial", "normal", *(f"scenario-{i}" for i in range(1, 6)))
 """Suites `cidjax evaluate --suite` accepts."""
@@ -90,13 +91,18 @@ class EvalSettings:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if isinstance(self.seed, bool) or int(self.seed) != self.seed or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        if self.batch_mode not in loop.BATCH_MODES:
+        if self.batch_mode not in world_loop.BATCH_MODES:
             raise ValueError(
-                f"batch_mode must be one of {loop.BATCH_MODES}, got {self.batch_mode!r}"
+                f"batch_mode must be one of {world_loop.BATCH_MODES}, got {self.batch_mode!r}"
             )
 
     def overrides_for(self, planner: str) -> dict[str, Any]:
         return dict(dict(self.planner_overrides).get(planner, ()))
+
+
+RESET_SALT = 0x5E5E7
+"""`fold_in(episode_key, RESET_SALT)` resets the world of an episode; its steps use
+`fold_in(episode_key, step)` (`cidjax.world.loop.step_keys`)."""
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -137,13 +143,66 @@ def fingerprint(
     }
 
 
+@dataclasses.dataclass(frozen=True)
+class EpisodeResult:
+    """One finished episode of an evaluation: a line of `episodes.jsonl`.
+
+    Attributes:
+      planner, episode, seed: which run and episode; scenario_seed, scenario: the world
+        scenario it drew (`world.scenarios.scenario_label`).
+      outcome: "success", "collision", "missed_destination" or "timeout"; collision: bool.
+      travel_time_s: s at the end (tables use successes only); sim_time_s: s simulated.
+      decisions, lane_changes: decisions made and executed lane changes while it ran.
+      mean_speed_mps: the ego's mean speed over the decisions, m/s.
+      batch_size, decision_latency_ms: how it ran (measurements, not results).
+    """
+
+    planner: str
+    episode: int
+    seed: int
+    scenario_seed: int
+    scenario: str
+    outcome: str
+    collision: bool
+    travel_time_s: float
+    sim_time_s: float
+    decisions: int
+    lane_changes: int
+    mean_speed_mps: float
+    batch_size: int
+    decision_latency_ms: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON line of `episodes.jsonl`."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EpisodeResult:
+        """An `episodes.jsonl` line as a result (keys it does not know are refused)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        missing = sorted(names - set(data))
+        if unknown or missing:
+            raise ValueError(
+                f"episode record: unknown key(s) {unknown}, missing key(s) {missing}; "
+                f"expected {sorted(names)}"
+            )
+        return cls(**data)
+
+
 @dataclasses.dataclass
 class EpisodeTrace:
-    """The host copy of one finished episode's frames (for GIFs), plus its record."""
+    """One finished episode, in full: its result and its step-by-step record (host
+    arrays, cut after the terminal row; `record.info` holds the beliefs the agent
+    decided on at each row)."""
 
-    record: dict[str, Any]
-    scenario: Any
-    frames: Any
+    result: EpisodeResult
+    record: EpisodeRecord
+
+
+def _episode_of(batched: Any, i: int) -> Any:
+    """Episode `i` of a batched pytree."""
+    return jax.tree.map(lambda a: a[i], batched)
 
 
 def _scenario_labels(suite: str, seeds: Sequence[int]) -> list[str]:
@@ -157,11 +216,11 @@ def run_planner(
     world_config: WorldConfig,
     classifiers,
     progress: Callable[[int], None] | None = None,
-    keep_trace: Callable[[dict[str, Any]], bool] | None = None,
+    keep_trace: Callable[[EpisodeResult], bool] | None = None,
 ) -> tuple[list[EpisodeTrace], dict[str, float]]:
     """Run the pending episodes of planner `name`, appending each batch to `store`.
 
-    Returns the traces that `keep_trace(record)` asked for and timing figures
+    Returns the traces that `keep_trace(result)` asked for and timing figures
     (compile seconds, run seconds).
     """
     pending = [e for e in range(settings.episodes) if not store.done(name, e)]
@@ -173,7 +232,7 @@ def run_planner(
         classifiers,
         progress=progress,
         keep_trace=keep_trace,
-        on_batch=store.append,
+        on_batch=lambda results: store.append(r.as_dict() for r in results),
     )
     return traces, timing
 
@@ -185,26 +244,31 @@ def run_episodes(
     world_config: WorldConfig,
     classifiers,
     progress: Callable[[int], None] | None = None,
-    keep_trace: Callable[[dict[str, Any]], bool] | None = None,
-    on_batch: Callable[[list[dict[str, Any]]], None] | None = None,
-) -> tuple[list[dict[str, Any]], list[EpisodeTrace], dict[str, float]]:
+    keep_trace: Callable[[EpisodeResult], bool] | None = None,
+    on_batch: Callable[[list[EpisodeResult]], None] | None = None,
+) -> tuple[list[EpisodeResult], list[EpisodeTrace], dict[str, float]]:
     """Run episodes `episodes` of the run `settings` with planner `name`,
-    `settings.batch_size` at a time; `on_batch(records)` is called as each batch ends.
+    `settings.batch_size` at a time; `on_batch(results)` is called as each batch ends.
 
-    An episode's result depends only on (suite, seed, episode, planner, world), not on the
-    batch it ran in, so any one of them can be run again alone (`cidjax replay`).
-    Returns the records, the traces that `keep_trace(record)` asked for and timing
-    figures (compile seconds, run seconds).
+    Each episode is driven by one `cidjax.planning.Agent` (the classifiers plus the
+    planner) through `cidjax.world.loop.run_chunk`. An episode's result depends only
+    on (suite, seed, episode, planner, world), not on the batch it ran in, so any one of
+    them can be run again alone (`cidjax replay`). Returns the results, the traces that
+    `keep_trace(result)` asked for and timing figures (compile seconds, run seconds).
     """
-    planner = make_planner(name, **settings.overrides_for(name))
+    agent = make_agent(
+        make_planner(name, **settings.overrides_for(name)),
+        classifiers,
+        num_vehicles=world_config.max_vehicles,
+    )
     episodes = list(episodes)
-    all_records: list[dict[str, Any]] = []
+    all_results: list[EpisodeResult] = []
     traces: list[EpisodeTrace] = []
     timing = {"compile_s": 0.0, "run_s": 0.0}
     if not episodes:
-        return all_records, traces, timing
+        return all_results, traces, timing
     batch = settings.batch_size
-    sharding = loop.batch_sharding(batch)
+    sharding = world_loop.batch_sharding(batch)
     compiled = None
     max_steps = world_config.max_steps
     for start in range(0, len(episodes), batch):
@@ -213,26 +277,20 @@ def run_episodes(
         seeds = [episode_seed(settings.seed, e) for e in padded]
         scenario = world_scenarios.sample_suite(settings.suite, seeds, world_config)
         keys = jnp.stack([episode_key(settings.seed, e) for e in padded])
-        k_reset = jax.vmap(lambda k: jax.random.fold_in(k, 0x5E5E7))(keys)
-        states = loop.init_batch(k_reset, scenario, world_config, planner, classifiers)
-        states = loop.shard_batch(states, sharding)
+        k_reset = jax.vmap(lambda k: jax.random.fold_in(k, RESET_SALT))(keys)
+        states = world_loop.start_batch(k_reset, scenario, agent, world_config)
+        initial = jax.device_get(states.world)
+        states = world_loop.shard_batch(states, sharding)
         chunks = []
         step = 0
         run_s = 0.0
         while step < max_steps:
             n = min(settings.chunk_steps, max_steps - step)
-            chunk_keys = loop.shard_batch(loop.step_keys(keys, step, n), sharding)
+            chunk_keys = world_loop.shard_batch(world_loop.step_keys(keys, step, n), sharding)
             if compiled is None or n != settings.chunk_steps:
                 t0 = time.perf_counter()
-                fn = loop.run_chunk.lower(
-                    chunk_keys,
-                    states,
-                    classifiers,
-                    world_config,
-                    planner,
-                    n,
-                    True,
-                    settings.batch_mode,
+                fn = world_loop.run_chunk.lower(
+                    chunk_keys, states, agent, world_config, True, settings.batch_mode
                 ).compile()
                 if n == settings.chunk_steps:
                     compiled = fn
@@ -240,7 +298,7 @@ def run_episodes(
             else:
                 fn = compiled
             t0 = time.perf_counter()
-            states, frames = fn(chunk_keys, states, classifiers)
+            states, frames = fn(chunk_keys, states, agent)
             done = np.asarray(states.world.done)
             run_s += time.perf_counter() - t0
             chunks.append(jax.device_get(frames))
@@ -254,42 +312,40 @@ def run_episodes(
         final = jax.device_get(states)
         frames = jax.tree.map(lambda *c: np.concatenate(c, axis=1), *chunks)
         labels = _scenario_labels(settings.suite, seeds)
-        records = []
+        results = []
         for i, episode in enumerate(chunk_episodes):
-            outcome = int(final.world.outcome[i])
-            record = {
-                "planner": name,
-                "episode": episode,
-                "seed": settings.seed,
-                "scenario_seed": seeds[i],
-                "scenario": labels[i],
-                "outcome": OUTCOME_NAMES.get(outcome, "timeout"),
-                "collision": outcome == int(Outcome.COLLISION),
-                "travel_time_s": float(final.world.travel_time_s[i]),
-                "sim_time_s": float(final.world.time_s[i]),
-                "decisions": int(final.decisions[i]),
-                "lane_changes": int(final.lane_changes[i]),
-                "mean_speed_mps": float(
-                    np.mean(frames.speed[i, : max(int(final.decisions[i]), 1), 0])
-                ),
-                "batch_size": batch,
-                "decision_latency_ms": latency_ms,
-            }
-            records.append(record)
-            if keep_trace is not None and keep_trace(record):
-                traces.append(
-                    EpisodeTrace(
-                        record=record,
-                        scenario=jax.tree.map(lambda a, i=i: np.asarray(a[i]), scenario),
-                        frames=jax.tree.map(lambda a, i=i: a[i], frames),
-                    )
+            record = jax.device_get(
+                world_loop.episode_record(
+                    _episode_of(initial, i), _episode_of(frames, i), _episode_of(final, i)
                 )
+            )
+            decisions = int(record.decisions)
+            outcome = int(record.outcome)
+            result = EpisodeResult(
+                planner=name,
+                episode=episode,
+                seed=settings.seed,
+                scenario_seed=seeds[i],
+                scenario=labels[i],
+                outcome=OUTCOME_NAMES.get(outcome, "timeout"),
+                collision=outcome == int(Outcome.COLLISION),
+                travel_time_s=float(record.travel_time_s),
+                sim_time_s=float(final.world.time_s[i]),
+                decisions=decisions,
+                lane_changes=int(record.lane_changes),
+                mean_speed_mps=float(np.mean(record.speed[1 : max(decisions, 1) + 1, 0])),
+                batch_size=batch,
+                decision_latency_ms=latency_ms,
+            )
+            results.append(result)
+            if keep_trace is not None and keep_trace(result):
+                traces.append(EpisodeTrace(result=result, record=trim_record(record)))
             if progress:
                 progress(1)
-        all_records += records
+        all_results += results
         if on_batch is not None:
-            on_batch(records)
-    return all_records, traces, timing
+            on_batch(results)
+    return all_results, traces, timing
 
 
 def evaluate(
@@ -363,17 +419,17 @@ def evaluate(
     }
 
 
-def _gif_chooser(settings: EvalSettings) -> Callable[[dict[str, Any]], bool]:
+def _gif_chooser(settings: EvalSettings) -> Callable[[EpisodeResult], bool]:
     """Keep the first collision of each planner and the first CID episode of each paper
     scenario (by the scenario label) among the episodes run now."""
     seen: set[tuple[str, str]] = set()
 
-    def wanted(record: dict[str, Any]) -> bool:
+    def wanted(result: EpisodeResult) -> bool:
         keys = []
-        if record["outcome"] == "collision":
-            keys.append((record["planner"], "collision"))
-        if record["planner"] == "cid":
-            keys.append(("cid", record["scenario"]))
+        if result.outcome == "collision":
+            keys.append((result.planner, "collision"))
+        if result.planner == "cid":
+            keys.append(("cid", result.scenario))
         new = [k for k in keys if k not in seen]
         seen.update(new)
         return bool(new)

@@ -24,6 +24,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from cidjax.errors import UserError
 from cidjax.io import atomic_write_json, atomic_write_text
 
 RUN_FILE = "run.json"
@@ -47,7 +48,7 @@ class EpisodeStore:
     def __init__(self, out_dir: Path | str, fingerprint: Mapping[str, Any]):
         self.out_dir = Path(out_dir)
         if self.out_dir.exists() and not self.out_dir.is_dir():
-            raise ValueError(f"--out {self.out_dir} exists and is not a folder")
+            raise UserError(f"--out {self.out_dir} exists and is not a folder")
         self.out_dir.mkdir(parents=True, exist_ok=True)
         self._check_fingerprint(dict(fingerprint))
         self.records: dict[tuple[str, int], dict[str, Any]] = {}
@@ -75,7 +76,7 @@ class EpisodeStore:
             }
             fingerprint = merged
         elif self.episodes_path.exists():
-            raise ValueError(
+            raise UserError(
                 f"output folder {self.out_dir} has {EPISODES_FILE} but no {RUN_FILE}; "
                 "refusing to mix results of an unknown configuration"
             )
@@ -118,7 +119,7 @@ def check_same_configuration(
     where: str,
     hint: str = "use another --out or delete it",
 ) -> None:
-    """Raise ValueError unless two run fingerprints agree on every key outside
+    """Raise UserError unless two run fingerprints agree on every key outside
     `free_keys`, and on the settings of every planner both hold (`where` names the
     results in the message, `hint` ends it)."""
     free = set(free_keys)
@@ -130,14 +131,14 @@ def check_same_configuration(
         p for p in set(now_settings) & set(before_settings) if now_settings[p] != before_settings[p]
     )
     if changed:
-        raise ValueError(
+        raise UserError(
             f"{where} holds results of other settings of planner(s) {', '.join(changed)}; {hint}"
         )
     if fixed_now != fixed_before:
         differing = sorted(
             k for k in set(fixed_now) | set(fixed_before) if fixed_now.get(k) != fixed_before.get(k)
         )
-        raise ValueError(
+        raise UserError(
             f"{where} holds results of a different configuration "
             f"(differs in: {', '.join(differing)}); {hint}"
         )
@@ -157,7 +158,7 @@ def read_episode_records(path: Path | str) -> dict[tuple[str, int], dict[str, An
         except json.JSONDecodeError:
             if number == len(lines):
                 continue  # a line cut by an interruption: that episode is simply rerun
-            raise ValueError(f"{path}:{number} is not valid JSON") from None
+            raise UserError(f"{path}:{number} is not valid JSON") from None
         records[(record["planner"], int(record["episode"]))] = record
     return records
 

@@ -224,7 +224,7 @@ def _world_scenario(key, styles, roads):
 
 def _world_records(spec: DatasetSpec, keys, styles):
     """`cidjax.world` rollouts (lane-keeping ego, `rollout_batch`), ego excluded."""
-    from cidjax.world.env import rollout_batch
+    from cidjax.world import rollout_batch
 
     roads = _world_roads()
     scen_keys = jax.vmap(lambda k: jax.random.fold_in(k, 7))(keys)

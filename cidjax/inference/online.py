@@ -1,6 +1,6 @@
 """The online inference step of the planner loop: features -> both LSTMs -> Bayes filter.
 
-Every 0.25 s the evaluation loop calls `online_step` with the last 5 poses of every
+Every 0.25 s `cidjax.planning.Agent` calls `online_step` with the last 5 poses of every
 vehicle; it returns the per-vehicle beliefs that `PlannerInputs` carries. Unbatched over
 episodes (vmap it for a batch), batched over vehicles; `online_step_jit` is the jitted
 version (the classifiers are a pytree argument, so the weights are not baked in).

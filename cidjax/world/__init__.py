@@ -1,8 +1,9 @@
 """The batched traffic world the ego drives in (see docs/world.md).
 
 Pure, unbatched functions over `WorldState` pytrees; `jax.vmap` them for batches
-(`rollout_batch` does it for whole episodes). Rendering lives in `cidjax.world.render`
-(not imported here, so that this package does not pull in matplotlib).
+(`rollout` / `rollout_batch` run whole episodes with an agent driving the ego).
+Rendering lives in `cidjax.world.render` (not imported here, so that this package does
+not pull in matplotlib).
 """
 
 from cidjax.interface import EgoCommand, Observation, SpeedMode, apply_ego_action
@@ -13,7 +14,8 @@ from cidjax.world.config import (
     world_config_from_dict,
 )
 from cidjax.world.ego import plan_ego
-from cidjax.world.env import observe, reset, rollout, rollout_batch, step
+from cidjax.world.env import observe, reset, step
+from cidjax.world.loop import EpisodeState, Frame, rollout, rollout_batch
 from cidjax.world.scenarios import (
     build_scenario_params,
     episode_key,
@@ -27,23 +29,24 @@ from cidjax.world.types import (
     DriverParams,
     EpisodeRecord,
     Outcome,
-    PolicyFn,
     ScenarioParams,
-    StepOutput,
+    StepReport,
     WorldState,
-    lane_keep_policy,
 )
 
 __all__ = [
     "DriverParams",
     "EgoCommand",
     "EpisodeRecord",
+    "EpisodeState",
+    "Frame",
     "Observation",
     "Outcome",
+    "PolicyAgent",
     "PolicyFn",
     "ScenarioParams",
     "SpeedMode",
-    "StepOutput",
+    "StepReport",
     "WorldConfig",
     "WorldState",
     "apply_ego_action",

@@ -21,7 +21,7 @@ wrappers (`brax.envs.wrappers.training.wrap`) and agents (PPO, SAC) run on it un
   its own time limit); a finished episode stays frozen and earns nothing.
 
 `DrivingEnv.world_policy(policy)` turns a policy over these observations and actions back
-into a world `PolicyFn`, so that `cidjax.world.env.rollout` records its episodes and
+into a world `PolicyFn`, so that `cidjax.world.rollout` records its episodes and
 `cidjax.world.render.render_gif` animates them.
 
 Needs the `rl` extra: `pip install "cidjax[rl]"`.
@@ -44,12 +44,18 @@ except ImportError as error:  # pragma: no cover - exercised only without the ex
     ) from error
 
 from cidjax import road as rd
-from cidjax.interface import EgoCommand, Observation, SpeedMode, nearest_vehicle_indices
+from cidjax.interface import (
+    EgoCommand,
+    Observation,
+    PolicyFn,
+    SpeedMode,
+    nearest_vehicle_indices,
+)
 from cidjax.types import Action
 from cidjax.world import env as world_env
 from cidjax.world import scenarios
 from cidjax.world.config import WorldConfig, default_world_config
-from cidjax.world.types import Outcome, PolicyFn, WorldState
+from cidjax.world.types import Outcome, WorldState
 
 EGO_FEATURES = (
     "speed / speed_limit",
@@ -227,7 +233,7 @@ class DrivingEnv(Env):
     def world_policy(self, policy: Callable[[jax.Array, jax.Array], jax.Array]) -> PolicyFn:
         """A world `PolicyFn` from a policy over this env's observations and actions,
         `policy(obs_vector, key) -> action` (Brax's inference functions have this form,
-        less their extras). With it `cidjax.world.env.rollout` records an episode that
+        less their extras). With it `cidjax.world.rollout` records an episode that
         `cidjax.world.render.render_gif` animates."""
 
         def policy_fn(key: jax.Array, obs: Observation) -> EgoCommand:

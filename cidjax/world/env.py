@@ -1,7 +1,8 @@
-"""The stateless environment: `reset`, `step`, `observe`, `rollout` (pure, unbatched).
+"""The stateless environment: `reset`, `step`, `observe` (pure, unbatched).
 
-Write for one episode, `jax.vmap` for a batch; `config` (a `WorldConfig`) and
-`policy_fn` are static. One `step` advances 0.25 s in `config.substeps` sub-steps:
+Write for one episode, `jax.vmap` for a batch; `config` (a `WorldConfig`) is static.
+Whole episodes with an agent driving the ego: `cidjax.world.loop`. One `step`
+advances 0.25 s in `config.substeps` sub-steps:
 
 1. styles switch where `time_s >= switch_time_s`;
 2. the ego's command is applied (`cidjax.world.ego.plan_ego`: target lane, eq. 3/4);
@@ -13,12 +14,10 @@ Write for one episode, `jax.vmap` for a batch; `config` (a `WorldConfig`) and
 5. outcome: COLLISION (ego overlapped anything) > SUCCESS (ego x >= goal_x in the
    destination lane) > MISSED_DESTINATION (x >= goal_x in another lane) > TIMEOUT.
 
-A finished episode is frozen: `step` returns it unchanged with `StepOutput.alive` False.
+A finished episode is frozen: `step` returns it unchanged with `StepReport.alive` False.
 """
 
 from __future__ import annotations
-
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -26,22 +25,18 @@ import jax.numpy as jnp
 from cidjax import road as rd
 from cidjax import trajectory as tj
 from cidjax.geometry import MAX_SLIP_SLOPE, pairwise_overlaps, velocity_heading
-from cidjax.types import Action, Intent, Style, is_lat_erratic, is_lon_erratic
+from cidjax.interface import EgoCommand, Observation
+from cidjax.types import Intent, Style, is_lat_erratic, is_lon_erratic
 from cidjax.world import ego as ego_lib
 from cidjax.world.config import WorldConfig
 from cidjax.world.drivers import erratic, lateral, mobil
 from cidjax.world.drivers.idm import idm_acceleration
 from cidjax.world.types import (
     DriverParams,
-    EgoCommand,
-    EpisodeRecord,
-    Observation,
     Outcome,
-    PolicyFn,
     ScenarioParams,
-    StepOutput,
+    StepReport,
     WorldState,
-    lane_keep_policy,
 )
 
 EGO_INTENT_THRESHOLD = 0.25
@@ -425,7 +420,7 @@ def _advance(key, state: WorldState, command: EgoCommand, config: WorldConfig):
         outcome=outcome,
         travel_time_s=jnp.where(outcome != Outcome.RUNNING, time_s, 0.0),
     )
-    output = StepOutput(
+    output = StepReport(
         outcome=outcome,
         done=outcome != Outcome.RUNNING,
         alive=jnp.bool_(True),
@@ -439,16 +434,16 @@ def _advance(key, state: WorldState, command: EgoCommand, config: WorldConfig):
 
 def step(
     key: jax.Array, state: WorldState, command: EgoCommand, config: WorldConfig
-) -> tuple[WorldState, StepOutput]:
+) -> tuple[WorldState, StepReport]:
     """Advance one episode by `config.step_s` s (unbatched; `config` static).
 
-    A finished episode is returned unchanged, with `StepOutput.alive` False and no
+    A finished episode is returned unchanged, with `StepReport.alive` False and no
     collisions reported.
     """
     new_state, output = _advance(key, state, command, config)
     alive = ~state.done
     new_state = jax.tree.map(lambda new, old: jnp.where(alive, new, old), new_state, state)
-    output = StepOutput(
+    output = StepReport(
         outcome=new_state.outcome,
         done=new_state.done,
         alive=alive,
@@ -458,99 +453,3 @@ def step(
         action_executed=output.action_executed & alive,
     )
     return new_state, output
-
-
-def _frame(state: WorldState, action, executed, ego_collision, exo_collision, alive):
-    return {
-        "time_s": state.time_s,
-        "x": state.x,
-        "y": state.y,
-        "heading": state.heading,
-        "speed": state.speed,
-        "accel": state.accel,
-        "valid": state.valid,
-        "alive": jnp.asarray(alive, bool),
-        "intent": state.intent,
-        "style": state.style,
-        "ego_action": jnp.asarray(action, jnp.int32),
-        "action_executed": jnp.asarray(executed, bool),
-        "ego_collision": jnp.asarray(ego_collision, bool),
-        "exo_collision": jnp.asarray(exo_collision, bool),
-    }
-
-
-@functools.partial(jax.jit, static_argnames=("config", "policy_fn", "num_steps"))
-def rollout(
-    key: jax.Array,
-    scenario: ScenarioParams,
-    config: WorldConfig,
-    policy_fn: PolicyFn = lane_keep_policy,
-    num_steps: int | None = None,
-) -> EpisodeRecord:
-    """Reset and run one episode for `num_steps` steps (default: up to the time limit).
-
-    `policy_fn(key, obs) -> EgoCommand` is called every step (unbatched, static). The
-    record has T = num_steps + 1 rows (row 0 = reset). Unbatched and jitted; for a batch
-    use `rollout_batch`.
-    """
-    num_steps = config.max_steps if num_steps is None else int(num_steps)
-    k_reset, k_run = jax.random.split(key)
-    state = reset(k_reset, scenario, config)
-
-    def body(carry, k):
-        st, prev_action, prev_exec = carry
-        k_policy, k_step = jax.random.split(k)
-        command = policy_fn(k_policy, observe(st))
-        new, out = step(k_step, st, command, config)
-        action = jnp.where(out.alive, command.action, prev_action)
-        executed = jnp.where(out.alive, out.action_executed, prev_exec)
-        frame = _frame(new, action, executed, out.ego_collision, out.exo_collision, out.alive)
-        return (new, action, executed), frame
-
-    init = (state, jnp.int32(Action.LANE_KEEP), jnp.bool_(True))
-    (final, _, _), frames = jax.lax.scan(body, init, jax.random.split(k_run, num_steps))
-    first = _frame(state, Action.LANE_KEEP, True, False, False, True)
-    stacked = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, frames)
-    # ego_action[t] is the action applied from step t: shift by one, repeat the last.
-    for name in ("ego_action", "action_executed"):
-        shifted = stacked[name][1:]
-        stacked[name] = jnp.concatenate([shifted, shifted[-1:]])
-    # Collision flags hold once set (fields keep their last value after the end).
-    for name in ("ego_collision", "exo_collision"):
-        stacked[name] = jnp.where(stacked["alive"], stacked[name], _hold_last(stacked, name))
-    return EpisodeRecord(
-        road=state.road,
-        length=state.length,
-        width=state.width,
-        outcome=final.outcome,
-        travel_time_s=final.travel_time_s,
-        **stacked,
-    )
-
-
-def _hold_last(stacked, name):
-    """The value of `name` at the last alive row, broadcast over all rows."""
-    alive = stacked["alive"]
-    last_alive = jnp.max(jnp.where(alive, jnp.arange(alive.shape[0]), 0))
-    return stacked[name][last_alive]
-
-
-@functools.partial(jax.jit, static_argnames=("config", "policy_fn", "num_steps", "chunk_size"))
-def rollout_batch(
-    keys: jax.Array,
-    scenarios: ScenarioParams,
-    config: WorldConfig,
-    policy_fn: PolicyFn = lane_keep_policy,
-    num_steps: int | None = None,
-    chunk_size: int | None = None,
-) -> EpisodeRecord:
-    """`rollout` vmapped over keys [B] and scenarios (leading axis B). Fields gain [B].
-
-    `chunk_size=None` vmaps all B at once (best on an accelerator). On a CPU a chunk of
-    about 64 episodes (`jax.lax.map(..., batch_size=chunk_size)`) keeps the working set in
-    cache; the results are the same.
-    """
-    run = functools.partial(rollout, config=config, policy_fn=policy_fn, num_steps=num_steps)
-    if chunk_size is None or chunk_size >= keys.shape[0]:
-        return jax.vmap(run)(keys, scenarios)
-    return jax.lax.map(lambda args: run(*args), (keys, scenarios), batch_size=int(chunk_size))

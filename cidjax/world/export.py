@@ -11,7 +11,7 @@ import numpy as np
 
 from cidjax.io import atomic_write_text
 from cidjax.types import Action, Intent, Style
-from cidjax.world.types import EpisodeRecord, Outcome
+from cidjax.world.types import RECORD_ROWS, EpisodeRecord, Outcome
 
 
 def _unbatched(record: EpisodeRecord) -> EpisodeRecord:
@@ -54,27 +54,11 @@ def record_to_dict(record: EpisodeRecord) -> dict[str, Any]:
     """A JSON-ready dict: road, per-step arrays (lists), labels by name, outcome."""
     record = _unbatched(record)
     road = {k: _json_array(getattr(record.road, k)) for k in record.road.__dataclass_fields__}
-    fields = [
-        "time_s",
-        "x",
-        "y",
-        "heading",
-        "speed",
-        "accel",
-        "valid",
-        "alive",
-        "intent",
-        "style",
-        "ego_action",
-        "action_executed",
-        "ego_collision",
-        "exo_collision",
-    ]
     return {
         "road": road,
         "length": _json_array(record.length),
         "width": _json_array(record.width),
-        "steps": {name: _json_array(getattr(record, name)) for name in fields},
+        "steps": {name: _json_array(getattr(record, name)) for name in RECORD_ROWS},
         "outcome": Outcome(int(record.outcome)).name,
         "travel_time_s": float(record.travel_time_s),
         "labels": {

@@ -8,14 +8,11 @@ Shapes and units are in each field's comment (docs/architecture.md is the contra
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable
 
 import flax.struct
 import jax
 
-from cidjax.interface import EgoCommand, Observation
 from cidjax.road import Road
-from cidjax.types import Action
 
 
 class Outcome(enum.IntEnum):
@@ -164,7 +161,7 @@ class WorldState:
 
 
 @flax.struct.dataclass
-class StepOutput:
+class StepReport:
     """What one `step` reports besides the new state (all unbatched scalars unless noted).
 
     Attributes:
@@ -192,9 +189,9 @@ class EpisodeRecord:
     """One episode, step by step (t = 0 is the reset state; T = num_steps + 1).
 
     After the episode is done every field keeps its last value and `alive[t]` is False.
-    `ego_action[t]` is the action applied from step t (the last row repeats the previous
-    one); `ego_collision[t]` / `exo_collision[t]` report overlaps during the step that ended
-    at t.
+    `ego_action[t]` is the action applied from step t, decided on the observation of row t
+    (the last row repeats the previous one); `ego_collision[t]` / `exo_collision[t]`
+    report overlaps during the step that ended at t.
     """
 
     road: Road
@@ -216,13 +213,28 @@ class EpisodeRecord:
     exo_collision: jax.Array  # bool[T]
     outcome: jax.Array  # int32[] Outcome
     travel_time_s: jax.Array  # f32[] s
+    decisions: jax.Array | None = None  # int32[] decisions made while the episode ran
+    lane_changes: jax.Array | None = None  # int32[] executed LEFT/RIGHT actions while it ran
+    info: dict = flax.struct.field(default_factory=dict)
+    """The agent's info at each row ([T, ...] arrays; e.g. `intent_probs f32[T, V, 3]` and
+    `style_probs f32[T, V, 4]`, the beliefs `cidjax.planning.Agent` decided on at row t);
+    empty for agents that report none."""
 
 
-PolicyFn = Callable[[jax.Array, Observation], EgoCommand]
-"""`policy_fn(key, obs) -> EgoCommand`, unbatched, jit-compatible."""
-
-
-def lane_keep_policy(key: jax.Array, obs: Observation) -> EgoCommand:
-    """The built-in ego policy: always LANE_KEEP with the default TTC speed rule."""
-    del key, obs
-    return EgoCommand.lane(Action.LANE_KEEP)
+RECORD_ROWS = (
+    "time_s",
+    "x",
+    "y",
+    "heading",
+    "speed",
+    "accel",
+    "valid",
+    "alive",
+    "intent",
+    "style",
+    "ego_action",
+    "action_executed",
+    "ego_collision",
+    "exo_collision",
+)
+"""The per-row fields of an `EpisodeRecord` ([T, ...])."""

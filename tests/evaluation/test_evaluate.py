@@ -140,7 +140,7 @@ def test_episode_gif_with_beliefs(tmp_path):
     """A kept episode renders to a GIF whose frames cover the whole episode."""
     from PIL import Image
 
-    from cidjax.evaluation.animate import gif_name, trace_to_record, write_episode_gifs
+    from cidjax.evaluation.animate import beliefs, gif_name, write_episode_gifs
     from cidjax.evaluation.runner import run_planner
     from cidjax.evaluation.store import EpisodeStore
     from cidjax.inference import load_default_classifiers
@@ -150,15 +150,17 @@ def test_episode_gif_with_beliefs(tmp_path):
     store = EpisodeStore(tmp_path, {"episodes": 1, "planners": ["reactive"]})
     traces, _ = run_planner(
         "reactive", settings, store, TINY_WORLD, load_default_classifiers(),
-        keep_trace=lambda record: True,
+        keep_trace=lambda result: True,
     )  # fmt: skip
     assert len(traces) == 1
-    record, intent_p, style_p = trace_to_record(traces[0])
-    steps = traces[0].record["decisions"]
-    assert record.x.shape[0] == steps == intent_p.shape[0] == style_p.shape[0]
+    record = traces[0].record
+    intent_p, style_p = beliefs(traces[0])
+    steps = traces[0].result.decisions  # rows: the reset state, then one per step
+    assert record.x.shape[0] == steps + 1 == intent_p.shape[0] == style_p.shape[0]
+    assert not record.alive[-1] and record.alive[:-1].all()
     assert abs(intent_p[:, 1:].sum(-1) - 1).max() < 1e-3  # beliefs the planner was given
     (path,) = write_episode_gifs(tmp_path, traces, stride=2)
-    assert path.name == gif_name(traces[0].record)
+    assert path.name == gif_name(traces[0].result)
     with Image.open(path) as gif:
         assert gif.n_frames == len(render.gif_steps(record, stride=2))
 
@@ -170,7 +172,6 @@ def test_replay_reproduces_a_batched_episode(full_run, tmp_path, capsys):
 
     from cidjax.cli import main
     from cidjax.evaluation import replay as replay_module
-    from cidjax.evaluation.animate import trace_to_record
     from cidjax.evaluation.store import WORLD_FILE, episode_result
     from cidjax.world import render
 
@@ -178,8 +179,8 @@ def test_replay_reproduces_a_batched_episode(full_run, tmp_path, capsys):
     assert load_world_config(full_run / WORLD_FILE) == TINY_WORLD
     replay = replay_module.replay_episode(full_run, "simmobility", 1)
     assert replay.stored is not None and replay.mismatches == ()
-    assert episode_result(replay.record) == episode_result(replay.stored)
-    assert replay.record["batch_size"] == 1 and replay.stored["batch_size"] == 2
+    assert episode_result(replay.result.as_dict()) == episode_result(replay.stored)
+    assert replay.result.batch_size == 1 and replay.stored["batch_size"] == 2
 
     gif, trace = tmp_path / "ep.gif", tmp_path / "ep.json"
     argv = ["replay", str(full_run), "--planner", "simmobility", "--episode", "1"]
@@ -188,9 +189,9 @@ def test_replay_reproduces_a_batched_episode(full_run, tmp_path, capsys):
     data = json.loads(trace.read_text())
     assert data["meta"]["episode"] == 1 and data["meta"]["planner"] == "simmobility"
     steps = data["meta"]["decisions"]
-    assert len(data["intent_probs"]) == len(data["style_probs"]) == steps
+    assert len(data["intent_probs"]) == len(data["style_probs"]) == steps + 1
     with Image.open(gif) as frames:
-        assert frames.n_frames == len(render.gif_steps(trace_to_record(replay.trace)[0]))
+        assert frames.n_frames == len(render.gif_steps(replay.trace.record))
 
 
 def test_replay_bad_input(full_run, tmp_path, capsys):

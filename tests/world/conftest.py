@@ -5,6 +5,7 @@ import functools
 import jax
 import pytest
 
+import cidjax.world as world
 from cidjax.world import env
 from cidjax.world.config import default_world_config
 
@@ -23,12 +24,12 @@ def run_batch(config):
 
     Calls the library's jitted function the way the CLI does, so compilations are shared.
     """
-    return lambda keys, scenarios: env.rollout_batch(keys, scenarios, config, num_steps=STEPS)
+    return lambda keys, scenarios: world.rollout_batch(keys, scenarios, config, num_steps=STEPS)
 
 
 @pytest.fixture(scope="session")
 def run_single(config):
-    return lambda key, scenario: env.rollout(key, scenario, config, num_steps=STEPS)
+    return lambda key, scenario: world.rollout(key, scenario, config, num_steps=STEPS)
 
 
 @pytest.fixture(scope="session")

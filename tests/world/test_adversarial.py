@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import cidjax.world as world
 from cidjax import road as rd
 from cidjax import trajectory as tj
 from cidjax.types import Action
@@ -64,7 +65,7 @@ def careful(key, obs):
 
 def _rates(config, policy, name):
     seeds = list(range(EPISODES))
-    run = functools.partial(env.rollout_batch, config=config, policy_fn=policy)
+    run = functools.partial(world.rollout_batch, config=config, agent=policy)
     rec = run(sc.episode_keys(seeds), sc.sample_suite(name, seeds, config))
     outcome = np.asarray(rec.outcome)
     return {

@@ -12,12 +12,13 @@ pytest.importorskip("brax")
 
 from brax.envs.wrappers import training  # noqa: E402
 
-from cidjax.interface import SpeedMode  # noqa: E402
+import cidjax.world as world  # noqa: E402
+from cidjax.interface import SpeedMode, lane_keep_policy  # noqa: E402
 from cidjax.types import Action  # noqa: E402
 from cidjax.world import env as world_env  # noqa: E402
 from cidjax.world.brax_env import EGO_FEATURES, EXO_FEATURES, DrivingEnv  # noqa: E402
 from cidjax.world.config import default_world_config  # noqa: E402
-from cidjax.world.types import Outcome, lane_keep_policy  # noqa: E402
+from cidjax.world.types import Outcome  # noqa: E402
 
 # A short time limit keeps the episodes (and so the loops below) short.
 WORLD = dataclasses.replace(default_world_config(), time_limit_s=8.0)
@@ -142,8 +143,8 @@ def test_world_policy_records_the_episode_the_env_plays(env):
     scenario = jax.tree.map(lambda leaf: leaf[1], env.bank)
     key = jax.random.PRNGKey(4)
     keep = env.world_policy(lambda obs, key: jnp.zeros(1))
-    ours = world_env.rollout(key, scenario, WORLD, keep, num_steps=12)
-    theirs = world_env.rollout(key, scenario, WORLD, lane_keep_policy, num_steps=12)
+    ours = world.rollout(key, scenario, WORLD, keep, num_steps=12)
+    theirs = world.rollout(key, scenario, WORLD, lane_keep_policy, num_steps=12)
     jax.tree.map(np.testing.assert_array_equal, ours, theirs)
     # The policy sees the env's observation vector.
     seen = []

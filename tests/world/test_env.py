@@ -5,6 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import cidjax.world as world
 from cidjax import road as rd
 from cidjax.types import Action, Style
 from cidjax.world import EgoCommand, Outcome, SpeedMode, env
@@ -176,7 +177,7 @@ def test_style_switch_time(config, step_fn):
 @pytest.mark.slow
 def test_chunked_batch_equals_vmapped(adversarial, config):
     seeds, suite, rec = adversarial
-    chunked = env.rollout_batch(
+    chunked = world.rollout_batch(
         sc.episode_keys(seeds), suite, config, num_steps=STEPS, chunk_size=16
     )
     np.testing.assert_allclose(chunked.x, rec.x, rtol=1e-5, atol=1e-4)

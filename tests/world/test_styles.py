@@ -4,9 +4,9 @@ import jax
 import numpy as np
 import pytest
 
+import cidjax.world as world
 from cidjax import road as rd
 from cidjax.types import Style
-from cidjax.world import env
 from cidjax.world import scenarios as sc
 
 BATCH = 64  # = conftest.BATCH (the jitted batch size)
@@ -77,7 +77,7 @@ def test_normal_drivers_do_not_collide_with_each_other(config, run_batch):
 @pytest.mark.slow
 def test_200_full_normal_episodes_without_exo_collisions(config):
     seeds = list(range(200))
-    rec = env.rollout_batch(
+    rec = world.rollout_batch(
         sc.episode_keys(seeds), sc.sample_suite("normal", seeds, config), config
     )
     assert rec.x.shape[1] == config.max_steps + 1

@@ -7,7 +7,8 @@ A planner is a frozen (hashable) dataclass of static settings with two pure func
   every 0.25 s; unbatched, jit- and vmap-compatible; ``info`` is a dict of arrays whose
   keys are fixed per planner (so that batches of episodes stack them).
 
-The evaluation drives any planner through this interface; ``make_planner(name, **overrides)``
+An `Agent` (`cidjax.planning.agent`) drives any planner through this interface, in any
+world; ``make_planner(name, **overrides)``
 builds a registered one. CID variants live in `cidjax.cid`, rule-based ones in
 `cidjax.baselines`; both register themselves when imported, and `make_planner` imports
 them on first use.
@@ -15,11 +16,12 @@ them on first use.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -84,7 +86,7 @@ class Planner(Protocol):
         ...
 
 
-PLANNER_CONFIG_DIR = Path(__file__).resolve().parent / "configs" / "planners"
+PLANNER_CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs" / "planners"
 """Where the shipped planner configs live (`configs/planners/`, shipped with the package)."""
 
 
@@ -176,6 +178,15 @@ def make_planner(name: str, **overrides: Any) -> Planner:
     return _REGISTRY[name](**overrides)
 
 
+def lockstep_planner(planner: Planner, axis_name: str) -> Planner:
+    """`planner` set up to run under `jax.vmap(..., axis_name=axis_name)`: a planner with
+    a `batch_axis` field (the search planners) gets it and searches in lockstep (same
+    decisions); any other is returned as is."""
+    if "batch_axis" in getattr(planner, "__dataclass_fields__", {}):
+        return dataclasses.replace(cast(Any, planner), batch_axis=axis_name)
+    return planner
+
+
 def _fail(field: str, message: str) -> None:
     raise ValueError(f"PlannerInputs.{field}: {message}")
 
@@ -260,6 +271,7 @@ __all__ = [
     "PlannerInputs",
     "PlannerState",
     "check_input_shapes",
+    "lockstep_planner",
     "make_planner",
     "planner_names",
     "read_planner_config",

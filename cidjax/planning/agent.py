@@ -1,0 +1,169 @@
+"""The agent: perception (pose history, online intent and style inference, the Bayes
+filter of eq. 1) plus a `Planner`, behind one world-agnostic interface.
+
+`Agent.act(key, state, observation)` is what any world calls at 4 Hz: cidjax's own
+(`cidjax.world.loop`), SUMO, highway-env, a replayed log or a real car's perception.
+It reads only the `cidjax.interface.Observation` (poses, speeds, sizes, the road) and
+answers with an `EgoCommand`. Pure, unbatched, jit- and vmap-able; the agent is a pytree
+whose leaves are the classifier weights and whose static part is the planner.
+
+Start of an episode: the classifiers need 5 poses (1 s of deltas). At the first
+observation every vehicle's history is filled as if it had driven the second before at
+its observed speed in its observed lane (constant velocity), which is what an observer
+arriving on the scene would have to assume; the style filter starts from the
+classifier's prior. A vehicle that appears later gets its own 5 poses before it is
+classified (its history is marked invalid until then).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from cidjax.inference import bayes_filter
+from cidjax.inference.online import Classifiers, init_filter_state, online_step
+from cidjax.interface import EgoCommand, Observation
+from cidjax.planning.planner import Planner, PlannerInputs, PlannerState, lockstep_planner
+from cidjax.road import Road
+from cidjax.types import HISTORY_STEPS, STEP_SECONDS
+
+INFERENCE_POSES = HISTORY_STEPS + 1
+"""Poses the classifiers read: 4 deltas need 5 positions."""
+
+
+@flax.struct.dataclass
+class AgentState:
+    """What an agent remembers between decisions (unbatched; V vehicles, index 0 = ego).
+
+    Attributes:
+      history_x, history_y: f32[5, V] m, the last 5 observed positions, oldest first.
+      history_valid: bool[5, V].
+      started: bool[] whether the agent has observed anything yet.
+      filter: the style Bayes filter state (`f32[V, 4]` log-belief).
+      planner: the planner's per-episode state.
+    """
+
+    history_x: jax.Array
+    history_y: jax.Array
+    history_valid: jax.Array
+    started: jax.Array
+    filter: bayes_filter.FilterState
+    planner: PlannerState
+
+
+@flax.struct.dataclass
+class Agent:
+    """Online inference plus a planner (a pytree: the weights traced, the rest static).
+
+    Attributes:
+      planner: a `Planner` (static).
+      classifiers: the intent and style classifiers (`cidjax.inference.Classifiers`).
+      num_vehicles: V, the fixed number of vehicle slots of the observations (static).
+
+    `info` of `act`: the beliefs the planner was given, `intent_probs f32[V, 3]` and
+    `style_probs f32[V, 4]` (row 0, the ego, and absent vehicles hold priors).
+    """
+
+    planner: Planner = flax.struct.field(pytree_node=False)
+    classifiers: Classifiers
+    num_vehicles: int = flax.struct.field(pytree_node=False, default=12)
+
+    def init(self, road: Road, key: jax.Array | None = None) -> AgentState:
+        """The state before the first observation of an episode on `road` (`key` unused:
+        perception and the shipped planners start deterministically)."""
+        del key
+        shape = (INFERENCE_POSES, self.num_vehicles)
+        return AgentState(
+            history_x=jnp.zeros(shape, jnp.float32),
+            history_y=jnp.zeros(shape, jnp.float32),
+            history_valid=jnp.zeros(shape, bool),
+            started=jnp.bool_(False),
+            filter=init_filter_state(self.classifiers, self.num_vehicles),
+            planner=self.planner.init(road),
+        )
+
+    def observe(self, state: AgentState, obs: Observation) -> AgentState:
+        """`state` with `obs` pushed into the pose history (the whole history filled at
+        constant velocity on the first observation)."""
+        self._check(obs)
+        back = STEP_SECONDS * jnp.arange(INFERENCE_POSES - 1, -1, -1, dtype=jnp.float32)
+        fill_x = obs.x[None, :] - back[:, None] * obs.speed[None, :]
+        fill_y = jnp.broadcast_to(obs.y, fill_x.shape)
+        fill_valid = jnp.broadcast_to(obs.valid, fill_x.shape)
+
+        def push(history, now):
+            return jnp.concatenate([history[1:], now[None]])
+
+        first = ~state.started
+        return dataclasses.replace(
+            state,
+            history_x=jnp.where(first, fill_x, push(state.history_x, obs.x)),
+            history_y=jnp.where(first, fill_y, push(state.history_y, obs.y)),
+            history_valid=jnp.where(first, fill_valid, push(state.history_valid, obs.valid)),
+            started=jnp.bool_(True),
+        )
+
+    def act(
+        self, key: jax.Array, state: AgentState, obs: Observation
+    ) -> tuple[EgoCommand, AgentState, dict[str, jax.Array]]:
+        """One decision on `obs`: update the history, infer the beliefs, plan."""
+        state = self.observe(state, obs)
+        filt, intent_probs, style_probs = online_step(
+            self.classifiers,
+            state.filter,
+            state.history_x,
+            state.history_y,
+            state.history_valid,
+            obs.road,
+        )
+        inputs = PlannerInputs(
+            obs=obs,
+            history_x=state.history_x[-HISTORY_STEPS:],
+            history_y=state.history_y[-HISTORY_STEPS:],
+            history_valid=state.history_valid[-HISTORY_STEPS:],
+            intent_probs=intent_probs,
+            style_probs=style_probs,
+        )
+        command, planner_state, _ = self.planner.act(key, state.planner, inputs)
+        state = dataclasses.replace(state, filter=filt, planner=planner_state)
+        return command, state, {"intent_probs": intent_probs, "style_probs": style_probs}
+
+    def lockstep(self, axis_name: str) -> Agent:
+        """This agent set up to run under `jax.vmap(..., axis_name=axis_name)`
+        (`lockstep_planner`)."""
+        return dataclasses.replace(self, planner=lockstep_planner(self.planner, axis_name))
+
+    def _check(self, obs: Observation) -> None:
+        got = tuple(jnp.shape(obs.x))
+        if got != (self.num_vehicles,):
+            raise ValueError(
+                f"Observation.x has shape {got}; this agent was built for unbatched "
+                f"observations of V={self.num_vehicles} vehicle slots (pad absent vehicles "
+                "with valid=False, or build the Agent with num_vehicles=V; vmap for a batch)"
+            )
+
+
+def make_agent(
+    planner: Planner | str,
+    classifiers: Classifiers | None = None,
+    num_vehicles: int = 12,
+    **overrides: Any,
+) -> Agent:
+    """An `Agent` around `planner` (a `Planner`, or a registered name plus keyword
+    `overrides` of its settings) with `classifiers` (default: the shipped weights), for
+    observations of `num_vehicles` slots (the world's `max_vehicles`)."""
+    from cidjax.inference.online import load_default_classifiers
+    from cidjax.planning.planner import make_planner
+
+    if isinstance(planner, str):
+        planner = make_planner(planner, **overrides)
+    elif overrides:
+        raise ValueError("overrides are only accepted with a planner name, not a Planner")
+    if isinstance(num_vehicles, bool) or int(num_vehicles) != num_vehicles or num_vehicles < 1:
+        raise ValueError(f"num_vehicles must be a positive integer, got {num_vehicles!r}")
+    classifiers = classifiers if classifiers is not None else load_default_classifiers()
+    return Agent(planner=planner, classifiers=classifiers, num_vehicles=int(num_vehicles))
