@@ -32,11 +32,11 @@ import numpy as np
 from tqdm import tqdm
 
 from cidjax import planning
-from cidjax.evaluation.loop import EPISODE_AXIS, lockstep_planner
-from cidjax.planning import PlannerInputs
+from cidjax.planning import PlannerInputs, lockstep_planner
 from cidjax.road import make_road
 from cidjax.types import STEP_SECONDS
 from cidjax.world import Observation
+from cidjax.world.loop import EPISODE_AXIS
 
 TARGET_S = 0.25
 
@@ -150,10 +150,10 @@ def main(argv: list[str] | None = None) -> int:
         planners[name] = planning.make_planner(name, config=config)
     print(
         f"jax {jax.__version__} on {jax.devices()[0].platform}, {os.cpu_count()} CPUs visible, "
-        f"load average {os.getloadavg()[0]:.1f} at start; K={config.num_scenarios}, "
+        f"load average {os.getloadavg()[0]:.1f} at start; K={config.search.num_scenarios}, "
         f"depth={config.depth} ({config.depth * STEP_SECONDS:.2f} s), "
-        f"trials={config.num_trials}, nodes={config.max_nodes}, "
-        f"rollout={config.rollout_steps}, IS={config.use_importance}"
+        f"trials={config.search.num_trials}, nodes={config.search.num_nodes}, "
+        f"rollout={config.search.max_policy_sim_len}, IS={config.use_importance}"
     )
     results = {}
     jobs = [(n, name) for n in args.exo for name in planners]

@@ -66,9 +66,12 @@ def main() -> None:
         return k3, states, weights
 
     s_keys, states, weights = jax.jit(jax.vmap(make))(keys)
-    one = jax.jit(lambda kk, st, w: search(kk, model, params, st, w))
-    many = jax.jit(lambda kk, st, w: search_batch(kk, model, params, st, w))
-    many_vmap = jax.jit(lambda kk, st, w: search_batch(kk, model, params, st, w, vectorize=True))
+    mp = problem.params
+    one = jax.jit(lambda kk, st, w: search(kk, model, params, mp, st, w))
+    many = jax.jit(lambda kk, st, w: search_batch(kk, model, params, mp, st, w))
+    many_vmap = jax.jit(
+        lambda kk, st, w: search_batch(kk, model, params, mp, st, w, vectorize=True)
+    )
 
     def timed(fn, *xs):
         t0 = time.perf_counter()
@@ -107,7 +110,7 @@ def main() -> None:
         key_m, k_state, k_scen = jax.random.split(jax.random.fold_in(root, m), 3)
         belief = problem.initial_belief(problem.sample_state(k_state))
         st_m, w_m = sample_scenarios(k_scen, belief, m * k)
-        wide_fn = jax.jit(lambda kk, st, w, p=wide_params: search(kk, model, p, st, w))
+        wide_fn = jax.jit(lambda kk, st, w, p=wide_params: search(kk, model, p, mp, st, w))
         _, compile_m = timed(wide_fn, key_m, st_m, w_m)
         wall = steps = 0.0
         for _ in range(args.repeats):

@@ -53,18 +53,21 @@ DISCOUNT = 0.95
 MAX_STEPS = 30
 
 # State: int32[4] = (ego cell, other cell, other's intent (hidden), other's previous cell).
+# Params (every model function's first argument, traced: a sweep over them does not
+# recompile): {"p_move": f32[]} the other's chance to move on per tick.
+PARAMS = {"p_move": P_MOVE}
 
 
 def _in_crossing(cell: jax.Array) -> jax.Array:
     return (cell >= CONFLICT[0]) & (cell <= CONFLICT[1])
 
 
-def step(state: jax.Array, action: jax.Array, random: jax.Array) -> StepOutput:
+def step(params: dict, state: jax.Array, action: jax.Array, random: jax.Array) -> StepOutput:
     """One 'tick': the ego moves by the action, the other by its intent and `random[0]`."""
     ego, other, intent = state[0], state[1], state[2]
     new_ego = jnp.minimum(ego + jnp.clip(action, 0, 2), GOAL)
     holds = (intent == YIELD) & (other == STOP_CELL) & (ego < CLEAR_CELL)
-    moves = (random[0] < P_MOVE) & ~holds
+    moves = (random[0] < params["p_move"]) & ~holds
     new_other = jnp.where(moves, jnp.minimum(other + 1, OTHER_END), other)
     crash = _in_crossing(new_ego) & _in_crossing(new_other)
     arrived = (new_ego >= GOAL) & ~crash
@@ -73,19 +76,22 @@ def step(state: jax.Array, action: jax.Array, random: jax.Array) -> StepOutput:
     return StepOutput(next_state, reward.astype(jnp.float32), new_other, crash | arrived)
 
 
-def upper_bound(state: jax.Array) -> jax.Array:
+def upper_bound(params: dict, state: jax.Array) -> jax.Array:
     """Straight to the goal at 2 cells per step with no crash: no policy does better."""
+    del params
     n = (GOAL - state[0] + 1) // 2  # steps left at full speed
     g = jnp.float32(DISCOUNT) ** n.astype(jnp.float32)
     value = -(1.0 - g) / (1.0 - DISCOUNT) + 10.0 * g / DISCOUNT
     return jnp.where(n > 0, value, 0.0).astype(jnp.float32)
 
 
-def cautious_policy(state: jax.Array, last_obs: jax.Array, random: jax.Array) -> jax.Array:
+def cautious_policy(
+    params: dict, state: jax.Array, last_obs: jax.Array, random: jax.Array
+) -> jax.Array:
     """The lower bound's policy, on what the ego sees only (its cell, the other's cell now
     and one step ago): GO once the other is past the crossing, the ego is already in it,
     or the other has waited at its stop line for a step; otherwise WAIT."""
-    del last_obs, random
+    del params, last_obs, random
     ego, other, prev = state[0], state[1], state[3]
     waited = (other == STOP_CELL) & (prev == STOP_CELL)
     go = (other > CONFLICT[1]) | (ego >= CONFLICT[0]) | waited
@@ -126,6 +132,7 @@ PROBLEM = Problem(
     sample_state=sample_state,
     max_steps=MAX_STEPS,
     resample_threshold=0.5,
+    params=PARAMS,
 )
 
 
@@ -135,7 +142,7 @@ def go_always(state: jax.Array) -> jax.Array:
 
 def cautious(state: jax.Array) -> jax.Array:
     """The lower bound's policy on its own (no search)."""
-    return cautious_policy(state, jnp.int32(0), jnp.zeros((1,), jnp.float32))
+    return cautious_policy(PARAMS, state, jnp.int32(0), jnp.zeros((1,), jnp.float32))
 
 
 def wait_until_clear(state: jax.Array) -> jax.Array:
@@ -152,7 +159,7 @@ def fixed_policy_returns(policy, seed: jax.Array, num_episodes: int) -> jax.Arra
 
         def tick(carry, k):
             state, done, ret, disc = carry
-            out = step(state, policy(state), model_random(MODEL, k))
+            out = step(PARAMS, state, policy(state), model_random(MODEL, k))
             ret = ret + jnp.where(done, 0.0, disc * out.reward)
             return (out.state, done | out.terminal, ret, disc * DISCOUNT), None
 

@@ -2,8 +2,18 @@
 pessimistic, optimistic, max-likelihood). Importing it registers those planners with
 `cidjax.planning`."""
 
-from cidjax.cid.config import CIDConfig, config_from_dict, load_config
-from cidjax.cid.model import CIDParams, CIDState, StepOutput
+from cidjax.cid.config import (
+    FLAT_SETTINGS,
+    CIDConfig,
+    EgoSpeedConfig,
+    PredictorConfig,
+    ProposalConfig,
+    RewardConfig,
+    config_from_dict,
+    load_config,
+    with_settings,
+)
+from cidjax.cid.model import CIDParams, CIDState, StepOutput, StyleParams
 from cidjax.cid.planners import (
     BELIEF_MODES,
     CIDPlanner,
@@ -11,21 +21,26 @@ from cidjax.cid.planners import (
     despot_model,
     keep_lane_unless_better,
     planner_beliefs,
-    search_params,
 )
 
 __all__ = [
     "BELIEF_MODES",
+    "FLAT_SETTINGS",
     "CIDConfig",
     "CIDParams",
     "CIDPlanner",
     "CIDState",
+    "EgoSpeedConfig",
     "MaxLikelihoodPlanner",
+    "PredictorConfig",
+    "ProposalConfig",
+    "RewardConfig",
     "StepOutput",
+    "StyleParams",
     "config_from_dict",
     "despot_model",
     "keep_lane_unless_better",
     "load_config",
     "planner_beliefs",
-    "search_params",
+    "with_settings",
 ]

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from cidjax.cid.config import CIDConfig
-from cidjax.cid.model import MAX_EXO_LATERAL_SPEED, CIDParams, CIDState, initial_state
+from cidjax.cid.model import MAX_EXO_LATERAL_SPEED, CIDParams, CIDState, StyleParams, initial_state
 from cidjax.interface import nearest_vehicle_indices
 from cidjax.planning import PlannerInputs
 from cidjax.types import STEP_SECONDS, Style
@@ -57,8 +57,9 @@ def erratic_beliefs(style_probs: jax.Array) -> tuple[jax.Array, jax.Array]:
     return lon, lat
 
 
-def make_params(inputs: PlannerInputs, style_probs: jax.Array) -> CIDParams:
-    """The per-decision `CIDParams` from the observation and the style belief f32[V, 4]."""
+def make_params(config: CIDConfig, inputs: PlannerInputs, style_probs: jax.Array) -> CIDParams:
+    """The per-decision `CIDParams` from the observation, the style belief f32[V, 4] and
+    the per-style values of `config.predictor` (`StyleParams`)."""
     obs = inputs.obs
     lon, lat = erratic_beliefs(style_probs)
     valid = jnp.asarray(obs.valid, bool)
@@ -70,6 +71,7 @@ def make_params(inputs: PlannerInputs, style_probs: jax.Array) -> CIDParams:
         lon_erratic=jnp.where(valid, lon, 0.0).at[0].set(0.0),
         lat_erratic=jnp.where(valid, lat, 0.0).at[0].set(0.0),
         desired_speed=jnp.minimum(obs.speed, obs.road.speed_limit).at[0].set(obs.road.speed_limit),
+        style=StyleParams.of(config),
     )
 
 
@@ -77,7 +79,7 @@ def style_proposal(config: CIDConfig, style_probs: jax.Array) -> jax.Array:
     """q over styles f32[V, 4]: `style_mix` of the mass moved onto the erratic styles."""
     erratic_mass = jnp.sum(jnp.where(ERRATIC, style_probs, 0.0), -1, keepdims=True)
     within = jnp.where(ERRATIC, style_probs, 0.0) / jnp.maximum(erratic_mass, 1e-12)
-    q = (1.0 - config.style_mix) * style_probs + config.style_mix * within
+    q = (1.0 - config.proposal.style_mix) * style_probs + config.proposal.style_mix * within
     degenerate = (erratic_mass <= 1e-6) | (erratic_mass >= 1.0 - 1e-6)
     return jnp.where(degenerate, style_probs, q)
 
@@ -128,10 +130,10 @@ def sample_scenarios(
     style_probs: jax.Array,
     use_importance: bool,
 ) -> tuple[CIDState, jax.Array]:
-    """K = `config.num_scenarios` root scenarios (a `CIDState` with leading axis K) and
+    """K = `config.search.num_scenarios` root scenarios (a `CIDState` with leading axis K) and
     their weights f32[K]: p/q of each scenario's styles divided by K (their sum is 1 in
     expectation; exactly 1/K each without importance sampling)."""
-    k = config.num_scenarios
+    k = config.search.num_scenarios
     k_intent, k_style = jax.random.split(key)
     log_pi = jnp.log(jnp.maximum(intent_probs, 1e-30))
     intent = jax.random.categorical(k_intent, log_pi, axis=-1, shape=(k, intent_probs.shape[0]))

@@ -27,7 +27,7 @@ from cidjax import geometry, trajectory
 from cidjax import road as road_lib
 from cidjax.cid.config import CIDConfig
 from cidjax.interface import apply_ego_action
-from cidjax.types import HISTORY_STEPS, STEP_SECONDS, Action, Style
+from cidjax.types import HISTORY_STEPS, STEP_SECONDS, Action, is_lat_erratic, is_lon_erratic
 
 LANE_OFFSET = jnp.array([0, 1, -1], jnp.int32)
 """Lane index change of each `Action` / `Intent` (LEFT = +1 lane, RIGHT = -1 lane)."""
@@ -43,8 +43,30 @@ percentile 0.30 m) while the classifier still reports the change."""
 
 
 @struct.dataclass
+class StyleParams:
+    """The per-style values of the predictor (traced: a sweep over them does not
+    recompile), each f32[4] in `Style` order: exo_d_safe (m, eq. 3), sigma_lon and
+    sigma_lat (m per 0.25 s step, the pose noise of eq. 5)."""
+
+    exo_d_safe: jax.Array
+    sigma_lon: jax.Array
+    sigma_lat: jax.Array
+
+    @classmethod
+    def of(cls, config: CIDConfig) -> StyleParams:
+        """The values of `config.predictor`."""
+        p = config.predictor
+        return cls(
+            exo_d_safe=jnp.asarray(p.exo_d_safe, jnp.float32),
+            sigma_lon=jnp.asarray(p.sigma_lon, jnp.float32),
+            sigma_lat=jnp.asarray(p.sigma_lat, jnp.float32),
+        )
+
+
+@struct.dataclass
 class CIDParams:
-    """Per-decision context shared by all scenarios (unbatched; V vehicles, 0 = ego).
+    """Per-decision context shared by all scenarios (unbatched; V vehicles, 0 = ego): the
+    `params` of the solver's `Model` protocol.
 
     Attributes:
       road: the road context.
@@ -55,6 +77,7 @@ class CIDParams:
       desired_speed: f32[V] m/s, v_max of eq. 3 per vehicle: the speed limit for the
         ego; an exo-vehicle's speed at the root (capped by the limit) -- a driver keeps
         the speed it chose when the road ahead is free (velocity keeping).
+      style: `StyleParams`, the per-style d_safe and pose noise.
     """
 
     road: road_lib.Road
@@ -64,6 +87,7 @@ class CIDParams:
     lon_erratic: jax.Array
     lat_erratic: jax.Array
     desired_speed: jax.Array
+    style: StyleParams
 
 
 @struct.dataclass
@@ -100,16 +124,6 @@ class CIDState:
     depth: jax.Array
 
 
-def is_lon_erratic(style: jax.Array) -> jax.Array:
-    """bool[...], style is LONGITUDINALLY_ERRATIC or BOTH_ERRATIC."""
-    return (style == Style.LONGITUDINALLY_ERRATIC) | (style == Style.BOTH_ERRATIC)
-
-
-def is_lat_erratic(style: jax.Array) -> jax.Array:
-    """bool[...], style is LATERALLY_ERRATIC or BOTH_ERRATIC."""
-    return (style == Style.LATERALLY_ERRATIC) | (style == Style.BOTH_ERRATIC)
-
-
 def legal_actions(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Array:
     """bool[3]: which `Action`s the road allows for the ego now (paper: context prunes).
 
@@ -118,7 +132,7 @@ def legal_actions(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.
     """
     road = params.road
     lane = road_lib.lane_index(road, state.y[0])
-    x_end = state.x[0] + state.speed[0] * config.lane_change_time
+    x_end = state.x[0] + state.speed[0] * config.predictor.lane_change_time
     target = lane + LANE_OFFSET
     ok = road_lib.lane_exists(road, target, state.x[0]) & road_lib.lane_exists(road, target, x_end)
     return ok.at[Action.LANE_KEEP].set(True)
@@ -133,8 +147,8 @@ def ego_target_lane(params: CIDParams, state: CIDState, action: jax.Array) -> ja
 
 def _lateral_time(config: CIDConfig, lane_width: jax.Array, dy: jax.Array) -> jax.Array:
     """Duration (s) of the lateral quintic: proportional to the lateral distance left."""
-    t = config.lane_change_time * jnp.abs(dy) / lane_width
-    return jnp.clip(t, config.min_lateral_time, config.lane_change_time)
+    t = config.predictor.lane_change_time * jnp.abs(dy) / lane_width
+    return jnp.clip(t, config.predictor.min_lateral_time, config.predictor.lane_change_time)
 
 
 def lateral_plan(config: CIDConfig, road: road_lib.Road, state: CIDState) -> trajectory.Quintic:
@@ -154,10 +168,10 @@ def ego_d_safe(config: CIDConfig, params: CIDParams, leader: jax.Array) -> jax.A
     """
     index = jnp.maximum(leader, 0)
     extra = (
-        config.ego_d_safe_lon_erratic * params.lon_erratic[index]
-        + config.ego_d_safe_lat_erratic * params.lat_erratic[index]
+        config.ego.d_safe_lon_erratic * params.lon_erratic[index]
+        + config.ego.d_safe_lat_erratic * params.lat_erratic[index]
     )
-    return config.ego_d_safe + jnp.where(leader >= 0, extra, 0.0)
+    return config.ego.d_safe + jnp.where(leader >= 0, extra, 0.0)
 
 
 def _lateral_threats(
@@ -166,7 +180,7 @@ def _lateral_threats(
     """bool[V]: vehicles in a lane next to `ego_lane` that the ego believes laterally
     erratic (P >= lateral_threat_probability): they may swerve in, so they count as its
     leaders (`lane` int32[V] is every vehicle's lane)."""
-    threat = params.lat_erratic >= config.lateral_threat_probability
+    threat = params.lat_erratic >= config.ego.lateral_threat_probability
     return threat & (jnp.abs(lane - ego_lane) == 1)
 
 
@@ -202,9 +216,9 @@ def end_speeds(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple:
     """
     v = state.x.shape[0]
     leader = _leaders(config, params, state)
-    d_safe_style = jnp.asarray(config.exo_d_safe, jnp.float32)[state.style]
+    d_safe_style = params.style.exo_d_safe[state.style]
     d_safe = d_safe_style.at[0].set(ego_d_safe(config, params, leader.index[0]))
-    a_max = _per_vehicle(config.ego_a_max, config.a_max, v)
+    a_max = _per_vehicle(config.ego.a_max, config.predictor.a_max, v)
     v1 = trajectory.ttc_end_speed(leader.speed, leader.gap, a_max, d_safe, params.desired_speed)
     return v1, leader, d_safe
 
@@ -219,7 +233,9 @@ def predict(config: CIDConfig, params: CIDParams, state: CIDState):
     actuator limits and the speed limit; its x advances at the mean of old and new speed.
     """
     road = params.road
-    t1 = _per_vehicle(config.ego_longitudinal_time, config.longitudinal_time, state.x.shape[0])
+    t1 = _per_vehicle(
+        config.ego.longitudinal_time, config.predictor.longitudinal_time, state.x.shape[0]
+    )
     v1, _, _ = end_speeds(config, params, state)
     a1 = trajectory.ttc_end_acceleration(v1, state.speed, t1)
     lon = trajectory.quartic(state.x, state.speed, state.accel, v1, a1, t1)
@@ -230,8 +246,8 @@ def predict(config: CIDConfig, params: CIDParams, state: CIDState):
     speed = jnp.maximum(speed, 0.0)
     # The ego: actuator limits and the speed limit, integrated like the world's ego.
     v0 = state.speed[0]
-    lo = v0 - config.ego_max_decel * STEP_SECONDS
-    hi = v0 + config.ego_max_accel * STEP_SECONDS
+    lo = v0 - config.ego.max_decel * STEP_SECONDS
+    hi = v0 + config.ego.max_accel * STEP_SECONDS
     ego_speed = jnp.clip(speed[0], jnp.maximum(lo, 0.0), jnp.minimum(hi, road.speed_limit))
     x = x.at[0].set(state.x[0] + 0.5 * (v0 + ego_speed) * STEP_SECONDS)
     accel = accel.at[0].set((ego_speed - v0) / STEP_SECONDS)
@@ -251,14 +267,14 @@ def noise_shift(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple:
     road = params.road
     dx = state.x[0] - state.x
     dy = state.y[0] - state.y
-    near = params.valid & (jnp.abs(dx) < config.proposal_range)
+    near = params.valid & (jnp.abs(dx) < config.proposal.range)
     near = near.at[0].set(False)
     lane = road_lib.lane_index(road, state.y)
     ego_lanes = (lane == lane[0]) | (lane == state.target_lane[0])
     adjacent = jnp.abs(lane - lane[0]) <= 1
-    sigma_x = jnp.asarray(config.sigma_lon, jnp.float32)[state.style]
-    sigma_y = jnp.asarray(config.sigma_lat, jnp.float32)[state.style]
-    shift = config.proposal_shift
+    sigma_x = params.style.sigma_lon[state.style]
+    sigma_y = params.style.sigma_lat[state.style]
+    shift = config.proposal.shift
     mu_x = jnp.where(near & ego_lanes & is_lon_erratic(state.style), jnp.sign(dx), 0.0)
     mu_y = jnp.where(near & adjacent & is_lat_erratic(state.style), jnp.sign(dy), 0.0)
     return shift * sigma_x * mu_x, shift * sigma_y * mu_y
@@ -275,8 +291,8 @@ def lane_term_factor(config: CIDConfig, road: road_lib.Road, ego_x: jax.Array) -
 
     Non-decreasing in x, so the factor at the current position bounds every later one.
     """
-    near_goal = road.goal_x - ego_x <= config.route_lane_distance
-    return jnp.where(near_goal, 1.0, config.route_lane_factor).astype(jnp.float32)
+    near_goal = road.goal_x - ego_x <= config.reward.route_lane_distance
+    return jnp.where(near_goal, 1.0, config.reward.route_lane_factor).astype(jnp.float32)
 
 
 def lane_term(
@@ -287,7 +303,7 @@ def lane_term(
     least 1), times `lane_term_factor`."""
     d = road_lib.lanes_to_destination(road, ego_y).astype(jnp.float32)
     d_max = jnp.maximum(road.num_lanes - 1, 1).astype(jnp.float32)
-    return -config.lane_weight * d / d_max * lane_term_factor(config, road, ego_x)
+    return -config.reward.lane_weight * d / d_max * lane_term_factor(config, road, ego_x)
 
 
 def reward(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple[jax.Array, jax.Array]:
@@ -305,9 +321,9 @@ def reward(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple[jax.A
     road = params.road
     lane = lane_term(config, road, state.x[0], state.y[0])
     v_max = road.speed_limit
-    speed_term = config.speed_weight * (state.speed[0] - v_max) / v_max
+    speed_term = config.reward.speed_weight * (state.speed[0] - v_max) / v_max
     hit, distance = collisions(params, state)
-    collision_term = -config.collision_weight * collision_penalty(config, hit, distance)
+    collision_term = -config.reward.collision_weight * collision_penalty(config, hit, distance)
     return lane + speed_term + collision_term, jnp.any(hit)
 
 
@@ -363,7 +379,7 @@ def ego_overlaps(params: CIDParams, x, y, lat_speed, speed) -> tuple[jax.Array, 
 
 def collision_penalty(config: CIDConfig, hit: jax.Array, distance: jax.Array) -> jax.Array:
     """f32[...]: sum over vehicles (last axis) in collision of max((4 - d)^2, 1) (IV-B-5)."""
-    penalty = jnp.maximum((config.collision_distance - distance) ** 2, 1.0)
+    penalty = jnp.maximum((config.reward.collision_distance - distance) ** 2, 1.0)
     return jnp.sum(jnp.where(hit, penalty, 0.0), -1)
 
 
@@ -431,8 +447,8 @@ def step(
     )
     (x, y, speed, accel, lat_speed, lat_accel), v1 = predict(config, params, state_a)
     exo = params.valid.at[0].set(False) & noise
-    sigma_x = jnp.asarray(config.sigma_lon, jnp.float32)[state.style]
-    sigma_y = jnp.asarray(config.sigma_lat, jnp.float32)[state.style]
+    sigma_x = params.style.sigma_lon[state.style]
+    sigma_y = params.style.sigma_lat[state.style]
     if use_proposal:
         mu_x, mu_y = noise_shift(config, params, state_a)
     else:
@@ -495,9 +511,9 @@ def upper_bound(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Ar
     d0 = road_lib.lanes_to_destination(road, state.y[0]).astype(jnp.float32)
     d_max = jnp.maximum(road.num_lanes - 1, 1).astype(jnp.float32)
     k = jnp.arange(config.value_steps + 1, dtype=jnp.float32)
-    per_lane = config.lane_change_time / STEP_SECONDS
+    per_lane = config.predictor.lane_change_time / STEP_SECONDS
     d = jnp.maximum(d0 - 1.0 - jnp.floor(k / per_lane), 0.0)
-    weight = config.lane_weight * lane_term_factor(config, road, state.x[0])
+    weight = config.reward.lane_weight * lane_term_factor(config, road, state.x[0])
     gains = -weight * d / d_max * config.discount**k
     total = jnp.sum(jnp.where(k < steps_left, gains, 0.0))
     return jnp.where(state.terminal, 0.0, total)
@@ -560,7 +576,11 @@ def lane_change_conflict(
     any_hit = jnp.any(hit, -1)
     first = jnp.argmax(any_hit)
     under_way = lane[0] != target
-    value = -config.collision_weight * penalty[first] * config.discount ** first.astype(jnp.float32)
+    value = (
+        -config.reward.collision_weight
+        * penalty[first]
+        * config.discount ** first.astype(jnp.float32)
+    )
     return jnp.where(under_way & any_hit[first], value, 0.0)
 
 
@@ -583,12 +603,12 @@ def leaf_value(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Arr
     v0 = jnp.minimum(state.speed[0], v_max)
     v_lane = lane_speed(config, params, state)
     k = jnp.arange(config.value_steps, dtype=jnp.float32)
-    ramp = config.ego_a_max * STEP_SECONDS * (k + 1.0)
+    ramp = config.ego.a_max * STEP_SECONDS * (k + 1.0)
     speed = jnp.where(v_lane >= v0, jnp.minimum(v0 + ramp, v_lane), jnp.maximum(v0 - ramp, v_lane))
     x_ahead = state.x[0] + jnp.cumsum(speed) * STEP_SECONDS
     per_step = (
-        -config.lane_weight * d / d_max * lane_term_factor(config, road, x_ahead)
-        + config.speed_weight * (speed - v_max) / v_max
+        -config.reward.lane_weight * d / d_max * lane_term_factor(config, road, x_ahead)
+        + config.reward.speed_weight * (speed - v_max) / v_max
     )
     left = jnp.maximum(config.value_steps - state.depth, 0)
     total = jnp.sum(jnp.where(k < left, per_step * config.discount**k, 0.0))

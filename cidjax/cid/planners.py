@@ -16,6 +16,7 @@ CID's caution near erratic drivers reaches the world. Unbatched; jit/vmap the `a
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import jax
@@ -23,7 +24,7 @@ import jax.numpy as jnp
 
 from cidjax.cid import belief as belief_lib
 from cidjax.cid import model as cid_model
-from cidjax.cid.config import CONFIG_DIR, CIDConfig, load_config
+from cidjax.cid.config import CONFIG_DIR, CIDConfig, load_config, with_settings
 from cidjax.planning import PlannerInputs, check_input_shapes, register_planner
 from cidjax.road import lane_index
 from cidjax.types import NUM_ACTIONS, NUM_STYLES, Action, Style
@@ -46,48 +47,42 @@ def planner_beliefs(mode: str, inputs: PlannerInputs) -> tuple[jax.Array, jax.Ar
     return inputs.intent_probs, fixed
 
 
-def despot_model(config: CIDConfig, params: cid_model.CIDParams):
-    """The CID POMDP in the solver's `cidjax.despot.Model` protocol (closes over `params`)."""
-    from cidjax.despot import Model, StepOutput
+def _as_despot(out: cid_model.StepOutput):
+    """The CID model's step output as the solver's `StepOutput`."""
+    from cidjax.despot import StepOutput
 
-    def as_despot(out: cid_model.StepOutput):
-        return StepOutput(
-            state=out.state, reward=out.reward, obs=out.obs_key, terminal=out.state.terminal
-        )
+    return StepOutput(
+        state=out.state, reward=out.reward, obs=out.obs_key, terminal=out.state.terminal
+    )
 
-    def step(state, action, key):
-        return as_despot(cid_model.step(config, params, key, state, action))
 
-    def proposal_step(state, action, key):
+@functools.lru_cache(maxsize=64)
+def despot_model(config: CIDConfig):
+    """The CID POMDP in the solver's `cidjax.despot.Model` protocol: every function takes
+    the decision's `CIDParams` first (built once per config, cached: a static constant)."""
+    from cidjax.despot import Model
+
+    def step(params, state, action, key):
+        return _as_despot(cid_model.step(config, params, key, state, action))
+
+    def proposal_step(params, state, action, key):
         out = cid_model.step(config, params, key, state, action, use_proposal=True)
-        return as_despot(out), out.weight_ratio
+        return _as_despot(out), out.weight_ratio
+
+    def default_policy(params, state, obs, key):
+        del obs, key
+        return cid_model.default_action(config, params, state)
 
     return Model(
         num_actions=NUM_ACTIONS,
         discount=config.discount,
         step=step,
-        upper_bound=lambda state: cid_model.upper_bound(config, params, state),
-        default_policy=lambda state, obs, key: cid_model.default_action(config, params, state),
-        leaf_value=lambda state: cid_model.leaf_value(config, params, state),
-        legal_actions=lambda state: cid_model.legal_actions(config, params, state),
+        upper_bound=functools.partial(cid_model.upper_bound, config),
+        default_policy=default_policy,
+        leaf_value=functools.partial(cid_model.leaf_value, config),
+        legal_actions=functools.partial(cid_model.legal_actions, config),
         proposal_step=proposal_step if config.use_importance else None,
         name="cid",
-    )
-
-
-def search_params(config: CIDConfig):
-    """`cidjax.despot.SearchParams` from a `CIDConfig`."""
-    from cidjax.despot import SearchParams
-
-    return SearchParams(
-        num_scenarios=config.num_scenarios,
-        max_depth=config.depth,
-        discount=config.discount,
-        pruning_constant=config.pruning,
-        xi=config.gap_xi,
-        num_nodes=config.max_nodes,
-        num_trials=config.num_trials,
-        max_policy_sim_len=config.rollout_steps,
     )
 
 
@@ -158,16 +153,13 @@ class CIDPlanner:
         config = self.config
         inputs = belief_lib.nearest_vehicles(inputs, config.max_exo_vehicles)
         intent_probs, style_probs = planner_beliefs(self.belief, inputs)
-        params = belief_lib.make_params(inputs, style_probs)
+        params = belief_lib.make_params(config, inputs, style_probs)
         k_belief, k_search = jax.random.split(key)
         states, weights = belief_lib.sample_scenarios(
             k_belief, config, inputs, params, intent_probs, style_probs, config.use_importance
         )
-        if jnp.issubdtype(k_search.dtype, jax.dtypes.prng_key):
-            # The solver batches its per-(scenario, depth) keys by rank: raw uint32[2] keys.
-            k_search = jax.random.key_data(k_search)
-        sp = dataclasses.replace(search_params(config), batch_axis=self.batch_axis)
-        out = search(k_search, despot_model(config, params), sp, states, weights)
+        sp = dataclasses.replace(config.search, batch_axis=self.batch_axis)
+        out = search(k_search, despot_model(config), sp, params, states, weights)
         root = jax.tree.map(lambda a: a[0], states)
         action = keep_lane_unless_better(out.action, out.q_lower, config.lane_change_margin)
         command, target = _command(config, params, root, action)
@@ -225,7 +217,7 @@ class MaxLikelihoodPlanner:
         inputs = belief_lib.nearest_vehicles(inputs, config.max_exo_vehicles)
         intent = jnp.argmax(inputs.intent_probs, -1).astype(jnp.int32)
         style = jnp.argmax(inputs.style_probs, -1).astype(jnp.int32)
-        params = belief_lib.make_params(inputs, jax.nn.one_hot(style, NUM_STYLES))
+        params = belief_lib.make_params(config, inputs, jax.nn.one_hot(style, NUM_STYLES))
         root = belief_lib.root_state(inputs, params, intent, style)
         rng = jax.random.key(0)
 
@@ -249,9 +241,7 @@ def _config(name: str, overrides: dict[str, Any], **fixed: Any) -> CIDConfig:
     """The planner's config: `config=` as given, else its YAML (or cid.yaml) + overrides."""
     config = overrides.pop("config", None)
     if config is not None:
-        if overrides:
-            config = dataclasses.replace(config, **overrides)
-        return dataclasses.replace(config, **fixed) if fixed else config
+        return with_settings(config, {**overrides, **fixed}, source=f"make_planner({name!r})")
     source = name if (CONFIG_DIR / f"{name}.yaml").is_file() else "cid"
     return load_config(source, **{**overrides, **fixed})
 

@@ -93,9 +93,11 @@ def pin_cpus(count: int) -> list[int]:
     """
     if count < 1:
         raise ValueError(f"--cpus must be >= 1, got {count}")
-    from jax._src import xla_bridge
+    import jax.extend
 
-    if xla_bridge.backends_are_initialized():
+    # `jax.extend.backend.get_backend` is memoised: an entry means a backend was created
+    # (every array creation and device query goes through it); the check creates none.
+    if jax.extend.backend.get_backend.cache_info().currsize > 0:
         raise RuntimeError("pin_cpus: the JAX backend already exists; pin before using JAX")
     allowed = sorted(os.sched_getaffinity(0))
     cpus = allowed[:count]

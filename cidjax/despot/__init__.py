@@ -1,8 +1,9 @@
 """Generic IS-DESPOT online POMDP solver in JAX (see docs/despot.md).
 
-A POMDP is a `Model` of pure per-scenario functions; `search` builds a DESPOT tree over K
-scenarios in preallocated arrays inside one jitted computation and returns the action with
-statistics; `jax.vmap` runs a batch of independent searches. `search_for_time` spends a
+A POMDP is a `Model` of pure per-scenario functions, each taking the model's parameters (any
+pytree, passed through by the search as `model_params`) first; `search` builds a DESPOT tree
+over K scenarios in preallocated arrays inside one jitted computation and returns the action
+with statistics; `jax.vmap` runs a batch of independent searches. `search_for_time` spends a
 wall-clock budget per move. `ParticleBelief`, `sample_scenarios` and `belief_update` are the
 weighted particle filter. Validation problems live in `cidjax.despot.problems`.
 """
@@ -13,13 +14,16 @@ from cidjax.despot.base import (
     LegalActionsFn,
     Model,
     ObsLikelihoodFn,
+    Params,
     ProposalStepFn,
     SearchOutput,
     SearchParams,
     StepFn,
     StepOutput,
     ValueFn,
+    ignore_params,
     mode_state_policy,
+    raw_key,
     scenario_keys,
 )
 from cidjax.despot.belief import ParticleBelief, UpdateInfo, sample_scenarios
@@ -44,6 +48,7 @@ __all__ = [
     "LegalActionsFn",
     "Model",
     "ObsLikelihoodFn",
+    "Params",
     "ParticleBelief",
     "ProposalStepFn",
     "SearchOutput",
@@ -56,8 +61,10 @@ __all__ = [
     "ValueFn",
     "belief_update",
     "check_model",
+    "ignore_params",
     "mode_state_policy",
     "node_scenarios",
+    "raw_key",
     "scenario_keys",
     "sample_scenarios",
     "search",

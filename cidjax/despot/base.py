@@ -6,46 +6,59 @@ written for ONE scenario (unbatched; the solver vmaps them over scenarios and ac
 Scenarios and random streams (DESPOT's "random number sequences"): the search draws K
 scenarios (a start state and a weight each) and gives scenario `k` at tree depth `d` the key
 `jax.random.fold_in(jax.random.fold_in(stream_key, k), d)` (see `scenario_keys`). `step` must
-be a deterministic function of (state, action, key), so that a scenario's whole future is
+be a deterministic function of (params, state, action, key), so that a scenario's whole future is
 fixed by its key: the same scenario stepped with the same action at the same depth always
 gives the same result, wherever it sits in the tree.
 
-Values: `upper_bound(state)` and `lower_bound(state)` are values-to-go of the state itself
-(undiscounted with respect to the state's own time; the solver multiplies by gamma^depth and
-the scenario weight). A lower bound must be the value of a real policy (one that depends only
-on what the agent observes) or below it; an upper bound must be at or above the optimal
-value of the scenario when its future randomness is known (e.g. the MDP value).
+Values: `upper_bound(params, state)` and `lower_bound(params, state)` are values-to-go of
+the state itself (undiscounted with respect to the state's own time; the solver multiplies
+by gamma^depth and the scenario weight). A lower bound must be the value of a real policy
+(one that depends only on what the agent observes) or below it; an upper bound must be at or
+above the optimal value of the scenario when its future randomness is known (e.g. the MDP
+value).
+
+Parameters: every function of a `Model` takes the model's parameters `params` as its first
+argument (any pytree, e.g. the per-decision quantities of a driving scene; `None` or `()`
+for a model without any), as mctx's `recurrent_fn(params, ...)` does. The search entry
+points take that pytree (`model_params`) and pass it through to every call, so a `Model`
+is a static constant built once, and new parameter values do not retrace or recompile.
+
+Keys: the public entry points accept typed keys (`jax.random.key`) and raw `uint32[2]`
+keys (`jax.random.PRNGKey`) of JAX's default implementation; `raw_key` turns them into
+raw keys, which is what the solver works with (a batch of keys is `uint32[..., 2]`).
 
 Worked example (Tiger, see `cidjax.despot.problems.tiger` for the full model)::
 
     from cidjax.despot import Model, SearchParams, StepOutput, search
 
-    def step(state, action, key):            # state: int32[] tiger door 0/1
+    def step(params, state, action, key):    # state: int32[] tiger door 0/1
         u = jax.random.uniform(key)          # this scenario's randomness at this depth
                                              # (or set Model.num_random=1: key -> f32[1])
         listen = action == 2
-        hear = jnp.where(u < 0.85, state, 1 - state)
+        hear = jnp.where(u < params["accuracy"], state, 1 - state)
         reward = jnp.where(listen, -1.0, jnp.where(action == state, -100.0, 10.0))
         return StepOutput(state, reward, jnp.where(listen, hear, 2), ~listen)
 
     model = Model(
         num_actions=3, discount=0.95, step=step,
-        upper_bound=lambda s: jnp.float32(10.0),              # open the right door now
-        default_policy=lambda s, obs, key: jnp.int32(2),      # listen forever
+        upper_bound=lambda p, s: jnp.float32(10.0),            # open the right door now
+        default_policy=lambda p, s, obs, key: jnp.int32(2),    # listen forever
     )
     params = SearchParams(num_scenarios=64, max_depth=20, num_nodes=512, num_trials=50)
-    out = search(key, model, params, root_states, root_weights)   # root_states: [K] pytree
+    model_params = {"accuracy": jnp.float32(0.85)}             # traced: no recompile
+    out = search(key, model, params, model_params, root_states, root_weights)
     out.action, out.root_lower, out.root_upper, out.num_trials, out.capacity_exhausted
 
-Importance sampling (IS-DESPOT): `proposal_step(state, action, key)` returns the step drawn
-from a proposal q together with the ratio p/q of that transition; the solver multiplies the
-scenario's weight by it and renormalises the weights under each action node to the parent's
-weight. With q = p (ratio 1) the search is exactly DESPOT.
+Importance sampling (IS-DESPOT): `proposal_step(params, state, action, key)` returns the step
+drawn from a proposal q together with the ratio p/q of that transition; the solver multiplies
+the scenario's weight by it and renormalises the weights under each action node to the
+parent's weight. With q = p (ratio 1) the search is exactly DESPOT.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -56,6 +69,9 @@ from flax import struct
 
 State = Any
 """A pytree of arrays for one scenario (unbatched), e.g. `int32[2]` or a dataclass."""
+
+Params = Any
+"""The model's parameters: any pytree (arrays traced, not static), `None` or `()` if none."""
 
 Array = jax.Array
 PRNGKey = jax.Array
@@ -77,27 +93,27 @@ class StepOutput:
     terminal: Array
 
 
-StepFn = Callable[[State, Array, PRNGKey], StepOutput]
-"""`step(state, action: int32[], key) -> StepOutput`: deterministic given the key."""
+StepFn = Callable[[Params, State, Array, PRNGKey], StepOutput]
+"""`step(params, state, action: int32[], key) -> StepOutput`: deterministic given the key."""
 
-ProposalStepFn = Callable[[State, Array, PRNGKey], tuple[StepOutput, Array]]
-"""`proposal_step(state, action, key) -> (StepOutput, ratio: f32[])`, ratio = p/q >= 0."""
+ProposalStepFn = Callable[[Params, State, Array, PRNGKey], tuple[StepOutput, Array]]
+"""`proposal_step(params, state, action, key) -> (StepOutput, ratio: f32[])`, ratio = p/q >= 0."""
 
-LegalActionsFn = Callable[[State], Array]
-"""`legal_actions(state) -> bool[A]`; an action is legal at a belief node if it is legal for
+LegalActionsFn = Callable[[Params, State], Array]
+"""`legal_actions(params, state) -> bool[A]`; an action is legal at a belief node if it is legal for
 every scenario there (legality should depend on observable quantities only)."""
 
-DefaultPolicyFn = Callable[[State, Array, PRNGKey], Array]
-"""`default_policy(state, last_obs: int32[], key) -> int32[]` action of the rollout policy.
+DefaultPolicyFn = Callable[[Params, State, Array, PRNGKey], Array]
+"""`default_policy(params, state, last_obs: int32[], key) -> int32[]` action of the rollout policy.
 
 Must depend only on what the agent observes (observable state parts, the last observation)
 for the rollout value to be a lower bound."""
 
-ValueFn = Callable[[State], Array]
-"""`value(state) -> f32[]` a per-state value-to-go (upper bound, lower bound, leaf value)."""
+ValueFn = Callable[[Params, State], Array]
+"""`value(params, state) -> f32[]` a per-state value-to-go (upper / lower bound, leaf value)."""
 
-BeliefPolicyFn = Callable[[State, Array, Array, Array, int], Array]
-"""`belief_policy(states, weights, sets, last_obs, num_sets) -> int32[M]`: a default policy
+BeliefPolicyFn = Callable[[Params, State, Array, Array, Array, int], Array]
+"""`belief_policy(params, states, weights, sets, last_obs, num_sets) -> int32[M]`: a default policy
 over particle SETS (DESPOT's belief-level default policies, e.g. its ModeStatePolicy).
 
 states: pytree `[M, ...]`; weights: f32[M] (the scenarios' weights; 0: not in any set);
@@ -111,13 +127,16 @@ the steps taken and its last observation), hence a lower bound in DESPOT's sense
 with segment operations (`jax.ops.segment_sum`, ...); see `mode_state_policy`."""
 
 
-ObsLikelihoodFn = Callable[[State, Array, Array], Array]
-"""`obs_likelihood(next_state, action, obs) -> f32[]` p(obs | next_state, action)."""
+ObsLikelihoodFn = Callable[[Params, State, Array, Array], Array]
+"""`obs_likelihood(params, next_state, action, obs) -> f32[]` p(obs | next_state, action)."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Model:
     """A POMDP as pure functions for one scenario (static: pass it as a static argument).
+
+    Every function takes the model's parameters (`Params`, a pytree the search passes
+    through unchanged) as its first argument; the fields below name the rest.
 
     num_actions: A, the number of discrete actions (int32 codes 0..A-1).
     discount: gamma in (0, 1].
@@ -308,9 +327,9 @@ class SearchOutput:
 
 
 def mode_state_policy(
-    state_index: Callable[[State], Array],
+    state_index: Callable[[Params, State], Array],
     num_indices: int,
-    state_action: Callable[[State], Array],
+    state_action: Callable[[Params, State], Array],
 ) -> BeliefPolicyFn:
     """DESPOT's ModeStatePolicy as a `BeliefPolicyFn`: every entry of a set takes the action
     that `state_action` (a policy of the fully observable problem, e.g. its MDP policy)
@@ -318,18 +337,21 @@ def mode_state_policy(
     observation, which a model can add by passing per-observation sets or weights, as
     Tag does).
 
-    state_index: `(state) -> int32[]` in `[0, num_indices)`, the discrete state (DESPOT's
-    StateIndexer); state_action: `(state) -> int32[]`. The mode is chosen as DESPOT's
-    ModeStatePolicy::Action does, walking the set's entries in order and keeping the entry
-    whose index's running weight first exceeds the largest so far: the index with the
-    largest summed weight, among ties the one whose last entry comes first; that last
+    state_index: `(params, state) -> int32[]` in `[0, num_indices)`, the discrete state
+    (DESPOT's StateIndexer); state_action: `(params, state) -> int32[]`. The mode is chosen
+    as DESPOT's ModeStatePolicy::Action does, walking the set's entries in order and keeping
+    the entry whose index's running weight first exceeds the largest so far: the index with
+    the largest summed weight, among ties the one whose last entry comes first; that last
     entry is the state `state_action` gets.
     """
 
-    def policy(states: State, weights: Array, sets: Array, last_obs: Array, num_sets: int) -> Array:
+    def policy(
+        params: Params, states: State, weights: Array, sets: Array, last_obs: Array, num_sets: int
+    ) -> Array:
         del last_obs
         m = weights.shape[0]
-        idx = jnp.clip(jax.vmap(state_index)(states).astype(jnp.int32), 0, num_indices - 1)
+        index = jax.vmap(state_index, in_axes=(None, 0))(params, states)
+        idx = jnp.clip(index.astype(jnp.int32), 0, num_indices - 1)
         member = (weights > 0) & (sets >= 0) & (sets < num_sets)
         bins = num_sets * num_indices
         seg = jnp.where(member, sets * num_indices + idx, bins)
@@ -342,9 +364,31 @@ def mode_state_policy(
         mode = jnp.clip(jnp.min(key, axis=1), 0, m - 1)  # an empty set: entry 0
         rep = jax.tree_util.tree_map(lambda x: x[mode], states)
         own = jnp.clip(sets, 0, num_sets - 1)
-        return jax.vmap(state_action)(rep).astype(jnp.int32)[own]
+        return jax.vmap(state_action, in_axes=(None, 0))(params, rep).astype(jnp.int32)[own]
 
     return policy
+
+
+def ignore_params(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """A `Model` function `(params, *args) -> fn(*args)` from a function of a model that has
+    no parameters (RockSample, Tag: their tables are constants of the model); `fn` stays
+    reachable as its `__wrapped__`."""
+
+    @functools.wraps(fn)
+    def without_params(params: Params, *args: Any) -> Any:
+        del params
+        return fn(*args)
+
+    return without_params
+
+
+def raw_key(key: PRNGKey) -> Array:
+    """`key` as raw key data `uint32[..., 2]`: a typed key (`jax.random.key`) is unwrapped,
+    a raw key (`jax.random.PRNGKey`) is returned as is. The solver's entry points call it, so
+    that they accept both kinds and batches of keys keep their leading axes."""
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return jax.random.key_data(key)
+    return key
 
 
 def scenario_keys(stream_key: PRNGKey, num_scenarios: int, depth: int) -> PRNGKey:
@@ -371,12 +415,7 @@ def scenario_randoms(stream_key: PRNGKey, num_scenarios: int, depth: int, num: i
 
     A counter-based hash of (key, k, d, r): deterministic, independent of the tree, cheap.
     """
-    data = (
-        jax.random.key_data(stream_key)
-        if jnp.issubdtype(stream_key.dtype, jax.dtypes.prng_key)
-        else stream_key
-    )
-    data = jnp.asarray(data, jnp.uint32).reshape(-1)
+    data = jnp.asarray(raw_key(stream_key), jnp.uint32).reshape(-1)
     k = jnp.arange(num_scenarios, dtype=jnp.uint32)[:, None, None]
     d = jnp.arange(depth, dtype=jnp.uint32)[None, :, None]
     r = jnp.arange(num, dtype=jnp.uint32)[None, None, :]

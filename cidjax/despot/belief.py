@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from cidjax.despot.base import Model, State, check_array, model_random
+from cidjax.despot.base import Model, Params, State, check_array, model_random, raw_key
 from cidjax.despot.tree import take_state
 
 
@@ -63,6 +63,7 @@ def sample_scenarios(
     proposal: optional f32[P] unnormalised proposal q over the particles; scenarios are then
     drawn from q and weighted by p/q (normalised). Without it, weights are uniform 1/K.
     """
+    key = raw_key(key)
     p = belief.weights
     if proposal is None:
         idx = systematic_indices(key, p, num_scenarios)
@@ -81,6 +82,7 @@ def sample_scenarios(
 def update(
     key: jax.Array,
     model: Model,
+    model_params: Params,
     belief: ParticleBelief,
     action: jax.Array,
     obs: jax.Array,
@@ -88,6 +90,7 @@ def update(
 ) -> tuple[ParticleBelief, UpdateInfo]:
     """One particle-filter step after executing `action` and observing `obs` (unbatched).
 
+    key: a typed or raw PRNG key; model_params: the model's parameters (`Params`).
     Each particle is stepped with its own key (the true model `step`), weighted by
     `model.obs_likelihood` (or by the match of its observation key), renormalised; when the
     effective sample size falls below `resample_threshold * P` the particles are resampled
@@ -95,13 +98,16 @@ def update(
     with uniform weights and `recovered` is set.
     """
     num = belief.num_particles
-    step_key, resample_key = jax.random.split(key)
+    step_key, resample_key = jax.random.split(raw_key(key))
     keys = jax.vmap(lambda k: model_random(model, k))(jax.random.split(step_key, num))
     action = jnp.asarray(action, jnp.int32)
     obs = jnp.asarray(obs, jnp.int32)
-    out = jax.vmap(model.step, in_axes=(0, None, 0))(belief.states, action, keys)
+    step = jax.vmap(model.step, in_axes=(None, 0, None, 0))
+    out = step(model_params, belief.states, action, keys)
     if model.obs_likelihood is not None:
-        like = jax.vmap(model.obs_likelihood, in_axes=(0, None, None))(out.state, action, obs)
+        like = jax.vmap(model.obs_likelihood, in_axes=(None, 0, None, None))(
+            model_params, out.state, action, obs
+        )
     else:
         like = (out.obs == obs).astype(jnp.float32)
     w = belief.weights * like

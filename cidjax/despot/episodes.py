@@ -75,28 +75,38 @@ def _episode_fns(problem: Problem, params: SearchParams, lockstep: bool = False)
     def sample(key, belief):
         return belief_lib.sample_scenarios(key, belief, k)
 
-    def plan(key, belief):
+    def plan(key, belief, model_params):
         k1, k2 = jax.random.split(key)
         states, weights = sample(k1, belief)
-        return search(k2, model, params, states, weights)
+        return search(k2, model, params, model_params, states, weights)
 
-    def env_step(key, state, bel, action):
+    def env_step(key, state, bel, action, model_params):
         k1, k2 = jax.random.split(key)
-        out = model.step(state, action, model_random(model, k1))
+        out = model.step(model_params, state, action, model_random(model, k1))
         new_bel, _ = belief_lib.update(
-            k2, model, bel, action, out.obs, resample_threshold=problem.resample_threshold
+            k2,
+            model,
+            model_params,
+            bel,
+            action,
+            out.obs,
+            resample_threshold=problem.resample_threshold,
         )
         return out.state, new_bel, out.reward, out.terminal
 
     v = jax.vmap
     # The searches of a batch run one after the other (lax.map; the faster on XLA:CPU,
     # docs/despot.md) or in lockstep (vmap with params.batch_axis); the cheap parts are
-    # vmapped.
+    # vmapped. The problem's params are shared by the batch (an argument: not in the cache key).
     if lockstep:
-        batched_plan = jax.vmap(plan, axis_name=params.batch_axis)
+        batched_plan = jax.vmap(plan, in_axes=(0, 0, None), axis_name=params.batch_axis)
     else:
-        batched_plan = lambda keys, bel: jax.lax.map(lambda x: plan(*x), (keys, bel))  # noqa: E731
-    return jax.jit(v(start)), jax.jit(v(sample)), jax.jit(batched_plan), jax.jit(v(env_step))
+
+        def batched_plan(keys, bel, model_params):
+            return jax.lax.map(lambda x: plan(*x, model_params), (keys, bel))
+
+    batched_env = v(env_step, in_axes=(0, 0, 0, 0, None))
+    return jax.jit(v(start)), jax.jit(v(sample)), jax.jit(batched_plan), jax.jit(batched_env)
 
 
 def run_episodes(
@@ -128,6 +138,7 @@ def run_episodes(
     start_fn, sample_fn, plan_fn, env_fn = _episode_fns(problem, params, lockstep)
     timed = dict(chunk=chunk, batched=True, lockstep=lockstep)
     gamma = float(problem.model.discount)
+    model_params = problem.params
     root = jax.random.PRNGKey(seed)
     returns, lengths = [], []
     search_s = 0.0
@@ -151,10 +162,10 @@ def run_episodes(
             t0 = time.perf_counter()
             keys0 = jax.vmap(lambda k: jax.random.fold_in(k, 10**6))(ep_keys)
             if time_per_move is None:
-                jax.block_until_ready(plan_fn(keys0, bel).action)
+                jax.block_until_ready(plan_fn(keys0, bel, model_params).action)
             else:
                 st, w = sample_fn(keys0, bel)
-                search_for_time(keys0, problem.model, params, st, w, 1e-3, **timed)
+                search_for_time(keys0, problem.model, params, model_params, st, w, 1e-3, **timed)
             compile_s = time.perf_counter() - t0
             compiled = True
         for t in range(problem.max_steps):
@@ -165,7 +176,7 @@ def run_episodes(
             env_keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(keys_t)
             if time_per_move is None:
                 t0 = time.perf_counter()
-                out = plan_fn(plan_keys, bel)
+                out = plan_fn(plan_keys, bel, model_params)
                 jax.block_until_ready(out.action)
                 dt = time.perf_counter() - t0
             else:
@@ -173,7 +184,7 @@ def run_episodes(
                 t0 = time.perf_counter()
                 st, w = sample_fn(sk, bel)
                 out, _ = search_for_time(
-                    plan_keys, problem.model, params, st, w, time_per_move, **timed
+                    plan_keys, problem.model, params, model_params, st, w, time_per_move, **timed
                 )
                 dt = time.perf_counter() - t0
             n_alive = int(alive.sum())
@@ -182,7 +193,7 @@ def run_episodes(
             trials += int(np.sum(np.asarray(out.num_trials)[alive]))
             steps_total += int(np.sum(np.asarray(out.scenario_steps, np.int64)[alive]))
             exhausted += int(np.sum(np.asarray(out.capacity_exhausted)[alive]))
-            state, bel, reward, terminal = env_fn(env_keys, state, bel, out.action)
+            state, bel, reward, terminal = env_fn(env_keys, state, bel, out.action, model_params)
             reward = np.asarray(reward, np.float64)
             ret += np.where(alive, gamma**t * reward, 0.0)
             length += alive

@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from cidjax.despot.base import Model, SearchParams, State, StepOutput, search_discount
+from cidjax.despot.base import Model, Params, SearchParams, State, StepOutput, search_discount
 from cidjax.despot.grouping import group_pairs
 from cidjax.despot.lockstep import batch_max, keep_unless
 from cidjax.despot.rollout import compact_indices, lane_sizes, rollout_values
@@ -21,20 +21,29 @@ from cidjax.despot.tree import Tree, take_state
 _ROOT = Tree.ROOT_INDEX
 
 
-def _step_fn(model: Model) -> Callable[[State, jax.Array, jax.Array], tuple[StepOutput, jax.Array]]:
+def _step_fn(
+    model: Model, model_params: Params
+) -> Callable[[State, jax.Array, jax.Array], tuple[StepOutput, jax.Array]]:
     """The tree's step: the proposal (with its p/q ratio) if the model has one, else p."""
     if model.proposal_step is not None:
-        return model.proposal_step
-    return lambda s, a, key: (model.step(s, a, key), jnp.float32(1.0))
+        return functools.partial(model.proposal_step, model_params)
+    return lambda s, a, key: (model.step(model_params, s, a, key), jnp.float32(1.0))
 
 
-def _tree_step(model: Model, states: State, action: jax.Array, keys: jax.Array, w: jax.Array):
+def _tree_step(
+    model: Model,
+    model_params: Params,
+    states: State,
+    action: jax.Array,
+    keys: jax.Array,
+    w: jax.Array,
+):
     """Step K scenarios with one action (tree edges use the proposal if there is one).
 
     Returns (StepOutput [K], new weights f32[K]): weights times p/q, renormalised to the
     parent's total weight (IS-DESPOT); exactly the parent's weights without a proposal.
     """
-    step = _step_fn(model)
+    step = _step_fn(model, model_params)
     out, ratio = jax.vmap(step, in_axes=(0, None, 0))(states, action, keys)
     if model.proposal_step is None:
         return out, w
@@ -45,7 +54,9 @@ def _tree_step(model: Model, states: State, action: jax.Array, keys: jax.Array, 
     return out, w_new
 
 
-def node_scenarios(model: Model, params: SearchParams, s: SearchState, node: jax.Array):
+def node_scenarios(
+    model: Model, params: SearchParams, model_params: Params, s: SearchState, node: jax.Array
+):
     """The K scenarios at belief node `node`, replayed from the root along its path.
 
     Returns (states pytree [K, ...], weights f32[K] (0 for scenarios not in the node),
@@ -53,12 +64,15 @@ def node_scenarios(model: Model, params: SearchParams, s: SearchState, node: jax
     Scenario k is in the node when, at every edge (a, o) of the path, its step with
     action a gave observation key o and did not terminate.
     """
-    return _replay(model, params, s, node, jnp.int32(0), s.root_states, s.root_weights)
+    return _replay(
+        model, params, model_params, s, node, jnp.int32(0), s.root_states, s.root_weights
+    )
 
 
 def _replay(
     model: Model,
     params: SearchParams,
+    model_params: Params,
     s: SearchState,
     node: jax.Array,
     start: jax.Array,
@@ -85,7 +99,7 @@ def _replay(
 
     def replay(t, c):
         states, w, steps = c
-        out, w = _tree_step(model, states, path_a[t], s.keys[:, t], w)
+        out, w = _tree_step(model, model_params, states, path_a[t], s.keys[:, t], w)
         steps = steps + jnp.sum(w > 0, dtype=jnp.int32)
         keep = (out.obs.astype(jnp.int32) == path_o[t]) & ~out.terminal.astype(bool)
         return out.state, jnp.where(keep, w, 0.0), steps
@@ -141,6 +155,7 @@ def _expand_children(
     model: Model,
     params: SearchParams,
     size: int,
+    model_params: Params,
     keys: jax.Array,
     states: State,
     w: jax.Array,
@@ -165,15 +180,15 @@ def _expand_children(
     keys_d = keys[lanes, jnp.minimum(depth, params.max_depth - 1)]
     actions = jnp.arange(a_num, dtype=jnp.int32)
 
-    out, w_a = jax.vmap(_tree_step, in_axes=(None, None, 0, None, None))(
-        model, states, actions, keys_d, w
+    out, w_a = jax.vmap(_tree_step, in_axes=(None, None, None, 0, None, None))(
+        model, model_params, states, actions, keys_d, w
     )  # out: [A, size]; w_a: [A, size] weights after the step, renormalised per action node
     reward = out.reward.astype(jnp.float32)
     obs = out.obs.astype(jnp.int32).reshape(m)
     terminal = out.terminal.astype(bool)
 
     if model.legal_actions is not None:
-        legal_k = jax.vmap(model.legal_actions)(states)  # [size, A]
+        legal_k = jax.vmap(model.legal_actions, in_axes=(None, 0))(model_params, states)
         legal = jnp.all(legal_k | ~member[:, None], axis=0)
     else:
         legal = jnp.ones((a_num,), bool)
@@ -186,7 +201,8 @@ def _expand_children(
     valid = (member[None, :] & ~terminal & legal[:, None] & (w_a > 0)).reshape(m)
     w_flat = w_a.reshape(m)
     flat_state = jax.tree_util.tree_map(lambda x: x.reshape((m,) + x.shape[2:]), out.state)
-    ub = jnp.where(valid, jax.vmap(model.upper_bound)(flat_state), 0.0)
+    ub = jax.vmap(model.upper_bound, in_axes=(None, 0))(model_params, flat_state)
+    ub = jnp.where(valid, ub, 0.0)
 
     # Group the (action, obs) pairs into the children: group ids in pair order.
     pair_group, g_action, g_obs, num_groups = group_pairs(
@@ -206,7 +222,8 @@ def _expand_children(
         g_lb = jnp.zeros((m_full,), jnp.float32)
         pair_group = jnp.where(pair_group < m, pair_group, m_full)
     else:
-        lb = jnp.where(valid, jax.vmap(model.lower_bound)(flat_state), 0.0)
+        lb = jax.vmap(model.lower_bound, in_axes=(None, 0))(model_params, flat_state)
+        lb = jnp.where(valid, lb, 0.0)
         g_lb = pad(jax.ops.segment_sum(w_flat * lb, pair_group, m))
     return _Children(
         g_action=pad(g_action),
@@ -227,7 +244,12 @@ def _expand_children(
 
 
 def _belief_rollouts(
-    model: Model, params: SearchParams, keys: jax.Array, ch: _Children, depth: jax.Array
+    model: Model,
+    params: SearchParams,
+    model_params: Params,
+    keys: jax.Array,
+    ch: _Children,
+    depth: jax.Array,
 ) -> tuple[jax.Array, jax.Array]:
     """Rollout values of the children's pairs under `model.belief_policy`: each child
     (group) is one particle set; `params.belief_policy_sets` children at a time (a loop
@@ -245,6 +267,7 @@ def _belief_rollouts(
         lb, st = rollout_values(
             model,
             params,
+            model_params,
             keys,
             ch.pair_state,
             ch.pair_obs,
@@ -278,6 +301,7 @@ def _put(arr: jax.Array, i: jax.Array, value) -> jax.Array:
 def expand(
     model: Model,
     params: SearchParams,
+    model_params: Params,
     s: SearchState,
     node: jax.Array,
     go: jax.Array,
@@ -297,11 +321,11 @@ def expand(
     lam = params.pruning_constant
     depth = tree.depth[node]
     child_depth = depth + 1
-    states, w, replay_steps = _cached_node_scenarios(model, params, s, node)
+    states, w, replay_steps = _cached_node_scenarios(model, params, model_params, s, node)
     member_count = jnp.sum(w > 0, dtype=jnp.int32)
     sizes = compaction_sizes(params)
     branches = [functools.partial(_expand_children, model, params, size) for size in sizes]
-    operands = (s.keys, states, w, depth)
+    operands = (model_params, s.keys, states, w, depth)
     if len(branches) == 1:
         ch = branches[0](*operands)
     else:
@@ -317,6 +341,7 @@ def expand(
             lb, roll_steps = rollout_values(
                 model,
                 params,
+                model_params,
                 s.keys,
                 ch.pair_state,
                 ch.pair_obs,
@@ -325,7 +350,7 @@ def expand(
                 child_depth,
             )
         else:
-            lb, roll_steps = _belief_rollouts(model, params, s.keys, ch, child_depth)
+            lb, roll_steps = _belief_rollouts(model, params, model_params, s.keys, ch, child_depth)
         g_lb = jax.ops.segment_sum(ch.pair_weight * lb, ch.pair_group, m_full)
     g_valid = jnp.arange(m_full) < ch.num_groups
     lower, upper, util = init_bounds(
@@ -393,7 +418,7 @@ def expand(
 
 
 def _cached_node_scenarios(
-    model: Model, params: SearchParams, s: SearchState, node: jax.Array
+    model: Model, params: SearchParams, model_params: Params, s: SearchState, node: jax.Array
 ) -> tuple[State, jax.Array, jax.Array]:
     """`node`'s scenarios (states, f32[K] weights) and the steps replayed to get them:
     from the cache when it holds the node's parent (the usual case within a trial) or the
@@ -405,7 +430,7 @@ def _cached_node_scenarios(
         lambda c, r: jnp.where(from_cache, c, r), s.cache_states, s.root_states
     )
     w0 = jnp.where(from_cache, s.cache_weights, s.root_weights)
-    return _replay(model, params, s, node, start, states0, w0)
+    return _replay(model, params, model_params, s, node, start, states0, w0)
 
 
 def _with_cache(
@@ -419,9 +444,14 @@ def _with_cache(
 
 
 def refresh_cache(
-    model: Model, params: SearchParams, s: SearchState, node: jax.Array, active: jax.Array | bool
+    model: Model,
+    params: SearchParams,
+    model_params: Params,
+    s: SearchState,
+    node: jax.Array,
+    active: jax.Array | bool,
 ) -> SearchState:
     """What `expand` does to `s` when it does not expand: the cache takes `node`'s
     scenarios (a replay from the cache, usually one step)."""
-    states, w, _ = _cached_node_scenarios(model, params, s, node)
+    states, w, _ = _cached_node_scenarios(model, params, model_params, s, node)
     return _with_cache(s, node, states, w, active)

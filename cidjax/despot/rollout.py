@@ -10,7 +10,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from cidjax.despot.base import Model, SearchParams, State, search_discount
+from cidjax.despot.base import Model, Params, SearchParams, State, search_discount
 from cidjax.despot.tree import take_state
 
 _POLICY_KEY_SALT = 0x0D5EED
@@ -57,6 +57,7 @@ def lane_sizes(total: int, levels: int) -> tuple[int, ...]:
 def rollout_values(
     model: Model,
     params: SearchParams,
+    model_params: Params,
     keys: jax.Array,
     states: State,
     last_obs: jax.Array,
@@ -70,6 +71,7 @@ def rollout_values(
     """Lower-bound values of M scenario states (flat batch), relative to `start_depth`.
 
     states: pytree [M, ...]; last_obs, scenario: int32[M]; active: bool[M] (others get 0).
+    model_params: the model's parameters, passed to every model call.
     Returns (values f32[M], scenario_steps int32[]). The default policy runs from depth
     `start_depth` until termination, the end of the random stream (depth D) or
     `max_policy_sim_len` steps, then `leaf_value` is added.
@@ -85,7 +87,7 @@ def rollout_values(
     (`rollout_compaction_levels` widths), so that the cost follows the live rollouts.
     """
     if model.lower_bound is not None:
-        values = jax.vmap(model.lower_bound)(states)
+        values = jax.vmap(model.lower_bound, in_axes=(None, 0))(model_params, states)
         return jnp.where(active, values, 0.0).astype(jnp.float32), jnp.int32(0)
     gamma = search_discount(model, params)
     stop = jnp.minimum(params.max_depth, start_depth + params.max_policy_sim_len)
@@ -100,12 +102,16 @@ def rollout_values(
         step_keys = keys[scen, t]
         if belief:
             wgt, own = extra
-            act = model.belief_policy(s, jnp.where(alive, wgt, 0.0), own, obs, num_sets)
+            act = model.belief_policy(
+                model_params, s, jnp.where(alive, wgt, 0.0), own, obs, num_sets
+            )
             act = act.astype(jnp.int32)
         else:
             policy_keys = policy_random(model, step_keys)
-            act = jax.vmap(model.default_policy)(s, obs, policy_keys).astype(jnp.int32)
-        out = jax.vmap(model.step)(s, act, step_keys)
+            act = jax.vmap(model.default_policy, in_axes=(None, 0, 0, 0))(
+                model_params, s, obs, policy_keys
+            ).astype(jnp.int32)
+        out = jax.vmap(model.step, in_axes=(None, 0, 0, 0))(model_params, s, act, step_keys)
         value = value + jnp.where(alive, disc * out.reward, 0.0)
         steps = steps + jnp.sum(alive, dtype=jnp.int32)
         alive = alive & ~out.terminal
@@ -137,7 +143,7 @@ def rollout_values(
         # so far goes to its entry (lanes of an earlier compaction's padding add 0).
         ended = t >= stop
         if model.leaf_value is not None:
-            leaf = jax.vmap(model.leaf_value)(s)
+            leaf = jax.vmap(model.leaf_value, in_axes=(None, 0))(model_params, s)
             value = value + jnp.where(alive & ended, disc * leaf, 0.0)
         total = total.at[lanes].add(value)
         if i + 1 == len(widths):

@@ -40,7 +40,7 @@ import numpy as np
 
 from cidjax.despot import base
 from cidjax.despot.backup import backup, exploit_blockers
-from cidjax.despot.base import Model, SearchOutput, SearchParams, State
+from cidjax.despot.base import Model, Params, SearchOutput, SearchParams, State
 from cidjax.despot.expansion import expand, init_bounds, refresh_cache
 from cidjax.despot.lockstep import any_search, keep_unless, lockstep_params
 from cidjax.despot.rollout import policy_random, rollout_values
@@ -51,43 +51,45 @@ from cidjax.despot.walk import WalkState, walk
 _ROOT = Tree.ROOT_INDEX
 
 
-def check_model(model: Model, state: State, key: jax.Array) -> None:
+def check_model(model: Model, model_params: Params, state: State, key: jax.Array) -> None:
     """Trace-time checks of every model callback on one scenario state.
 
     Raises ValueError naming the callback and the field whose shape or dtype is wrong.
     """
     action = jnp.int32(0)
-    out = jax.eval_shape(model.step, state, action, key)
+    mp = model_params
+    out = jax.eval_shape(model.step, mp, state, action, key)
     base.check_step_output(out, state, f"{model.name}: step")
     if model.proposal_step is not None:
-        res = jax.eval_shape(model.proposal_step, state, action, key)
+        res = jax.eval_shape(model.proposal_step, mp, state, action, key)
         if not (isinstance(res, tuple) and len(res) == 2):
             raise ValueError(f"{model.name}: proposal_step must return (StepOutput, ratio)")
         base.check_step_output(res[0], state, f"{model.name}: proposal_step")
         base.check_scalar(res[1], jnp.floating, f"{model.name}: proposal_step ratio")
-    ub = jax.eval_shape(model.upper_bound, state)
+    ub = jax.eval_shape(model.upper_bound, mp, state)
     base.check_scalar(ub, jnp.floating, f"{model.name}: upper_bound")
     if model.lower_bound is not None:
-        lb = jax.eval_shape(model.lower_bound, state)
+        lb = jax.eval_shape(model.lower_bound, mp, state)
         base.check_scalar(lb, jnp.floating, f"{model.name}: lower_bound")
     if model.leaf_value is not None:
-        lv = jax.eval_shape(model.leaf_value, state)
+        lv = jax.eval_shape(model.leaf_value, mp, state)
         base.check_scalar(lv, jnp.floating, f"{model.name}: leaf_value")
     if model.default_policy is not None:
-        act = jax.eval_shape(model.default_policy, state, jnp.int32(0), key)
+        act = jax.eval_shape(model.default_policy, mp, state, jnp.int32(0), key)
         base.check_scalar(act, jnp.integer, f"{model.name}: default_policy")
     if model.belief_policy is not None:
         pair = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), state)
         obs2 = jnp.zeros((2,), jnp.int32)
         acts = jax.eval_shape(
-            lambda st: model.belief_policy(
-                st, jnp.ones((2,), jnp.float32), jnp.array([0, 1], jnp.int32), obs2, 3
+            lambda p, st: model.belief_policy(
+                p, st, jnp.ones((2,), jnp.float32), jnp.array([0, 1], jnp.int32), obs2, 3
             ),
+            mp,
             pair,
         )
         base.check_array(acts, (2,), jnp.integer, f"{model.name}: belief_policy")
     if model.legal_actions is not None:
-        legal = jax.eval_shape(model.legal_actions, state)
+        legal = jax.eval_shape(model.legal_actions, mp, state)
         base.check_array(legal, (model.num_actions,), jnp.bool_, f"{model.name}: legal_actions")
 
 
@@ -95,13 +97,15 @@ def search_init(
     key: jax.Array,
     model: Model,
     params: SearchParams,
+    model_params: Params,
     states: State,
     weights: jax.Array,
     root_obs: jax.Array | int = -1,
 ) -> SearchState:
     """Set up a search over K given scenarios (unbatched): root bounds, keys, empty tree.
 
-    key: PRNG key of the scenarios' random streams. states: pytree with leading axis K
+    key: PRNG key of the scenarios' random streams (typed or raw). model_params: the
+    model's parameters (`Params`), passed to every model call. states: pytree with leading axis K
     (= params.num_scenarios). weights: f32[K] >= 0, renormalised to sum to 1.
     root_obs: int32[] the last real observation (passed to the default policy at the root).
     """
@@ -116,11 +120,12 @@ def search_init(
                 f"got shape {list(jnp.shape(leaf))}"
             )
     base.check_array(weights, (k,), jnp.floating, "search: weights")
+    key = base.raw_key(key)
     if model.num_random is None:
         keys = base.scenario_keys(key, k, params.max_depth)
     else:
         keys = base.scenario_randoms(key, k, params.max_depth, model.num_random)
-    check_model(model, take_state(states, 0), keys[0, 0])
+    check_model(model, model_params, take_state(states, 0), keys[0, 0])
 
     a = model.num_actions
     n = params.num_nodes
@@ -132,6 +137,7 @@ def search_init(
     lb, steps = rollout_values(
         model,
         params,
+        model_params,
         keys,
         states,
         jnp.full((k,), root_obs),
@@ -141,7 +147,8 @@ def search_init(
         weight=w,
         sets=root_set,
     )
-    ub = jnp.where(w > 0, jax.vmap(model.upper_bound)(states), 0.0)
+    ub = jax.vmap(model.upper_bound, in_axes=(None, 0))(model_params, states)
+    ub = jnp.where(w > 0, ub, 0.0)
     lower, upper, util = init_bounds(model, params, jnp.sum(w * lb), jnp.sum(w * ub), jnp.int32(0))
     # A*K slack slots: one expansion's window always fits.
     tree = empty_tree(n, a, params.max_depth, slack=a * k)
@@ -155,12 +162,14 @@ def search_init(
         num_nodes=jnp.int32(1),
     )
     if model.belief_policy is not None:
-        root_action = model.belief_policy(states, w, root_set, jnp.full((k,), root_obs), 1)
+        root_action = model.belief_policy(
+            model_params, states, w, root_set, jnp.full((k,), root_obs), 1
+        )
         root_action = root_action[jnp.argmax(w)].astype(jnp.int32)
     elif model.default_policy is not None:
         best = jnp.argmax(w)
         root_action = model.default_policy(
-            take_state(states, best), root_obs, policy_random(model, keys[best, 0])
+            model_params, take_state(states, best), root_obs, policy_random(model, keys[best, 0])
         ).astype(jnp.int32)
     else:
         root_action = jnp.int32(-1)
@@ -186,7 +195,11 @@ def search_init(
 
 
 def search_continue(
-    model: Model, params: SearchParams, s: SearchState, trial_limit: jax.Array | int
+    model: Model,
+    params: SearchParams,
+    model_params: Params,
+    s: SearchState,
+    trial_limit: jax.Array | int,
 ) -> SearchState:
     """Run trials until `trial_limit` trials in total have run (or the search ends).
 
@@ -254,12 +267,12 @@ def search_continue(
             # Most iterations here are node visits without an expansion: skip its cost.
             s = jax.lax.cond(
                 any_search(params, go),
-                lambda s: expand(model, params, s, w.cur, go, active),
-                lambda s: refresh_cache(model, params, s, w.cur, active),
+                lambda s: expand(model, params, model_params, s, w.cur, go, active),
+                lambda s: refresh_cache(model, params, model_params, s, w.cur, active),
                 s,
             )
         else:
-            s = expand(model, params, s, w.cur, go, active)
+            s = expand(model, params, model_params, s, w.cur, go, active)
         stop = s.exhausted & w.pending
         w = w.replace(
             pending=f, ending=w.ending | stop, backup_at=jnp.where(stop, w.cur, w.backup_at)
@@ -304,105 +317,125 @@ def search_output(model: Model, s: SearchState) -> SearchOutput:
     )
 
 
-def search(
-    key: jax.Array,
-    model: Model,
-    params: SearchParams,
-    states: State,
-    weights: jax.Array,
-    root_obs: jax.Array | int = -1,
-) -> SearchOutput:
-    """One DESPOT search with a budget of `params.num_trials` trials (unbatched, pure).
-
-    key: PRNG key of the scenarios' random streams (same key -> same tree).
-    states: pytree with leading axis K, the scenarios' start states; weights: f32[K].
-    Use `jax.jit(search, static_argnums=(1, 2))`, and `jax.vmap` over (key, states,
-    weights) for a batch of independent beliefs.
-    """
-    s = search_init(key, model, params, states, weights, root_obs)
-    s = search_continue(model, params, s, params.num_trials)
-    return search_output(model, s)
-
-
 def search_with_state(
     key: jax.Array,
     model: Model,
     params: SearchParams,
+    model_params: Params,
     states: State,
     weights: jax.Array,
     root_obs: jax.Array | int = -1,
 ) -> tuple[SearchOutput, SearchState]:
-    """Like `search`, also returning the final `SearchState` (tree, random streams) for
-    tests and inspection (e.g. `node_scenarios` of any node)."""
-    s = search_init(key, model, params, states, weights, root_obs)
-    s = search_continue(model, params, s, params.num_trials)
+    """One DESPOT search with a budget of `params.num_trials` trials (unbatched, pure), and
+    its final `SearchState` (tree, random streams) for inspection (e.g. `node_scenarios`).
+
+    key: PRNG key of the scenarios' random streams (typed or raw; same key -> same tree).
+    model_params: the model's parameters (`Params`, traced). states: pytree with leading
+    axis K, the scenarios' start states; weights: f32[K]; root_obs: int32[] the last
+    real observation.
+    """
+    s = search_init(key, model, params, model_params, states, weights, root_obs)
+    s = search_continue(model, params, model_params, s, params.num_trials)
     return search_output(model, s), s
 
 
-def _map(fn):
-    """`fn` over a leading batch axis with `jax.lax.map` (one search after the other)."""
-    return lambda *xs: jax.lax.map(lambda x: fn(*x), xs)
+def search(
+    key: jax.Array,
+    model: Model,
+    params: SearchParams,
+    model_params: Params,
+    states: State,
+    weights: jax.Array,
+    root_obs: jax.Array | int = -1,
+) -> SearchOutput:
+    """`search_with_state(...)[0]`: one search's `SearchOutput`.
+
+    Use `jax.jit(search, static_argnums=(1, 2))`, and `jax.vmap` over (key, model_params,
+    states, weights) for a batch of independent beliefs.
+    """
+    return search_with_state(key, model, params, model_params, states, weights, root_obs)[0]
 
 
-def _map_first(fn):
-    """Map over the first argument only; the others are shared."""
-    return lambda x, *rest: jax.lax.map(lambda xi: fn(xi, *rest), x)
+def _map(fn, shared: tuple = ()):
+    """`fn(*shared, *x)` over a leading batch axis of the `xs` with `jax.lax.map` (one
+    search after the other); the `shared` arguments are the same for every entry."""
+    return lambda *xs: jax.lax.map(lambda x: fn(*shared, *x), xs)
 
 
 def search_batch(
     keys: jax.Array,
     model: Model,
     params: SearchParams,
+    model_params: Params,
     states: State,
     weights: jax.Array,
     root_obs: jax.Array | None = None,
     vectorize: bool = False,
+    batched_params: bool = False,
 ) -> SearchOutput:
     """B independent searches (leading batch axis on keys, states, weights, root_obs).
 
+    keys: B typed keys or raw `uint32[B, 2]`. model_params: shared by the B searches, or
+    with a leading batch axis B when `batched_params`.
     vectorize=False runs them one after the other inside one XLA computation
     (`jax.lax.map`); vectorize=True runs them side by side in lockstep (`jax.vmap` with
     `params.batch_axis`, default "search_batch": every operation works on the whole
     batch). Both give the B separate results. Which is faster depends on the hardware
     and on how alike the searches are (docs/despot.md, "Batching").
     """
+    keys = base.raw_key(keys)
     if root_obs is None:
         root_obs = jnp.full(weights.shape[:1], -1, jnp.int32)
     if vectorize:
         params = lockstep_params(params)
 
-    def one(k, st, w, ob):
-        return search(k, model, params, st, w, ob)
+    def one(mp, k, st, w, ob):
+        return search(k, model, params, mp, st, w, ob)
 
     if vectorize:
-        return jax.vmap(one, axis_name=params.batch_axis)(keys, states, weights, root_obs)
-    return _map(one)(keys, states, weights, root_obs)
+        axes = (0 if batched_params else None, 0, 0, 0, 0)
+        return jax.vmap(one, in_axes=axes, axis_name=params.batch_axis)(
+            model_params, keys, states, weights, root_obs
+        )
+    if batched_params:
+        return _map(one)(model_params, keys, states, weights, root_obs)
+    return _map(one, (model_params,))(keys, states, weights, root_obs)
 
 
 @functools.lru_cache(maxsize=32)
 def timed_search_fns(model: Model, params: SearchParams, batched: bool, lockstep: bool = False):
-    """Jitted (init, continue, output) for `search_for_time`, cached per (model, params).
+    """Jitted (init, continue, output) for `search_for_time`, cached per (model, params):
+    `init(key, model_params, states, weights, root_obs)`, `continue(s, model_params,
+    limit)`, `output(s)`.
 
-    batched: a leading batch axis, searched with `lax.map`, or in lockstep (`vmap` over
-    `params.batch_axis`, which must be set) with `lockstep`."""
-    init = functools.partial(search_init, model=model, params=params)
+    batched: a leading batch axis (not on model_params, which the batch shares), searched
+    with `lax.map`, or in lockstep (`vmap` over `params.batch_axis`, which must be set)
+    with `lockstep`."""
 
-    def init_fn(key, states, weights, root_obs):
-        return init(key, states=states, weights=weights, root_obs=root_obs)
+    def init_fn(key, model_params, states, weights, root_obs):
+        return search_init(key, model, params, model_params, states, weights, root_obs)
 
-    def cont_fn(s, limit):
-        return search_continue(model, params, s, limit)
+    def cont_fn(s, model_params, limit):
+        return search_continue(model, params, model_params, s, limit)
 
     def out_fn(s):
         return search_output(model, s)
 
     if batched and lockstep:
         vmap = functools.partial(jax.vmap, axis_name=params.batch_axis)
-        init_fn, out_fn = vmap(init_fn), vmap(out_fn)
-        cont_fn = vmap(cont_fn, in_axes=(0, None))
+        init_fn = vmap(init_fn, in_axes=(0, None, 0, 0, 0))
+        out_fn = vmap(out_fn)
+        cont_fn = vmap(cont_fn, in_axes=(0, None, None))
     elif batched:
-        init_fn = _map(init_fn)
-        cont_fn = _map_first(cont_fn)
+        init_one, cont_one = init_fn, cont_fn
+
+        def init_fn(key, model_params, states, weights, root_obs):
+            one = lambda *x: init_one(x[0], model_params, *x[1:])  # noqa: E731
+            return _map(one)(key, states, weights, root_obs)
+
+        def cont_fn(s, model_params, limit):
+            return jax.lax.map(lambda si: cont_one(si, model_params, limit), s)
+
         out_fn = _map(out_fn)
     return jax.jit(init_fn), jax.jit(cont_fn, donate_argnums=(0,)), jax.jit(out_fn)
 
@@ -411,6 +444,7 @@ def search_for_time(
     key: jax.Array,
     model: Model,
     params: SearchParams,
+    model_params: Params,
     states: State,
     weights: jax.Array,
     seconds: float,
@@ -426,7 +460,7 @@ def search_for_time(
     budget is the time). Returns (output, wall seconds used). With `batched=True` the inputs
     carry a leading batch axis and the budget is shared: each chunk advances every search
     of the batch (one after the other; side by side with `lockstep`), so the time per
-    episode-move is seconds / B.
+    episode-move is seconds / B (`model_params` is then shared by the batch).
     Compile time is not counted if the functions were compiled before (call once to warm).
     """
     if seconds <= 0:
@@ -434,11 +468,12 @@ def search_for_time(
     if lockstep:
         params = lockstep_params(params)
     init_fn, cont_fn, out_fn = timed_search_fns(model, params, batched, batched and lockstep)
+    key = base.raw_key(key)
     root_obs = jnp.asarray(root_obs, jnp.int32)
     if batched and root_obs.ndim == 0:
         root_obs = jnp.full(jnp.shape(weights)[:1], root_obs)
     start = time.perf_counter()
-    s = init_fn(key, states, weights, root_obs)
+    s = init_fn(key, model_params, states, weights, root_obs)
     jax.block_until_ready(s.tree.lower)
     limit = 0
     chunks = 0
@@ -448,7 +483,7 @@ def search_for_time(
         if chunks > 0 and used * (chunks + 1.0) / chunks >= seconds:
             break
         limit += chunk
-        s = cont_fn(s, jnp.int32(limit))
+        s = cont_fn(s, model_params, jnp.int32(limit))
         # Host numpy checks: a jnp call here would dispatch small XLA computations per chunk.
         done, trials = jax.device_get((s.done, s.num_trials))
         chunks += 1

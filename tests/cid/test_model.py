@@ -1,7 +1,5 @@
 """The CID POMDP model on hand-made states: predictor, eq. 3, reward, proposal, belief."""
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,17 +7,17 @@ import pytest
 
 from cidjax import trajectory
 from cidjax.cid import belief, model
-from cidjax.cid.config import CIDConfig, config_from_dict, load_config
+from cidjax.cid.config import config_from_dict, load_config, with_settings
 from cidjax.types import STEP_SECONDS, Action, Intent
 
 from .scenes import scene
 
-CFG = CIDConfig(num_scenarios=16, depth=8, num_trials=4, max_nodes=64)
+CFG = config_from_dict(dict(num_scenarios=16, depth=8, num_trials=4, max_nodes=64))
 N, LON, LAT, BOTH = [1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]
 
 
 def _root(inputs, intent=None, style=None):
-    params = belief.make_params(inputs, inputs.style_probs)
+    params = belief.make_params(CFG, inputs, inputs.style_probs)
     intent = jnp.argmax(inputs.intent_probs, -1) if intent is None else jnp.asarray(intent)
     style = jnp.argmax(inputs.style_probs, -1) if style is None else jnp.asarray(style)
     return params, belief.root_state(inputs, params, intent, style)
@@ -32,11 +30,11 @@ def test_predictor_polynomials_meet_boundary_conditions():
     d1, v1, a1 = trajectory.evaluate_quintic(lat, 2.5)
     np.testing.assert_allclose([d0, v0, a0], [1.2, 0.3, -0.1], atol=1e-5)
     np.testing.assert_allclose([d1, v1, a1], [4.5, 0.0, 0.0], atol=1e-4)
-    end_v = trajectory.ttc_end_speed(5.0, 20.0, CFG.a_max, 10.0, 13.0)
-    end_a = trajectory.ttc_end_acceleration(end_v, 8.0, CFG.longitudinal_time)
-    lon = trajectory.quartic(50.0, 8.0, 0.5, end_v, end_a, CFG.longitudinal_time)
+    end_v = trajectory.ttc_end_speed(5.0, 20.0, CFG.predictor.a_max, 10.0, 13.0)
+    end_a = trajectory.ttc_end_acceleration(end_v, 8.0, CFG.predictor.longitudinal_time)
+    lon = trajectory.quartic(50.0, 8.0, 0.5, end_v, end_a, CFG.predictor.longitudinal_time)
     s0, sv0, sa0 = trajectory.evaluate_quartic(lon, 0.0)
-    _, sv1, sa1 = trajectory.evaluate_quartic(lon, CFG.longitudinal_time)
+    _, sv1, sa1 = trajectory.evaluate_quartic(lon, CFG.predictor.longitudinal_time)
     np.testing.assert_allclose([s0, sv0, sa0], [50.0, 8.0, 0.5], atol=1e-5)
     np.testing.assert_allclose([sv1, sa1], [end_v, end_a], atol=1e-4)
 
@@ -46,22 +44,22 @@ def test_model_step_follows_the_polynomials_and_eq3():
     params, root = _root(inputs)
     (x, y, speed, _, _, _), v1 = model.predict(CFG, params, root)
     # Ego: leader = vehicle 1 (gap 80-50-4.5 = 25.5 m), normal -> d_safe = ego_d_safe.
-    expected_ego = min(13.0, np.sqrt(6.0**2 + 2 * CFG.ego_a_max * (25.5 - CFG.ego_d_safe)))
+    expected_ego = min(13.0, np.sqrt(6.0**2 + 2 * CFG.ego.a_max * (25.5 - CFG.ego.d_safe)))
     np.testing.assert_allclose(v1[0], expected_ego, rtol=1e-5)
     # Vehicles 1 and 2 have no leader -> their v_max: the speed they drive at now.
     np.testing.assert_allclose(v1[1:], [6.0, 9.0], rtol=1e-6)
     # Exo: one step of the quartic toward (v1, eq. 4) from (x, v, a=0).
-    t1 = CFG.longitudinal_time
+    t1 = CFG.predictor.longitudinal_time
     a1 = (v1 - root.speed) / t1
     lon = trajectory.quartic(root.x, root.speed, root.accel, v1, a1, t1)
     ex, ev, _ = trajectory.evaluate_quartic(lon, STEP_SECONDS)
     np.testing.assert_allclose(x[1:], ex[1:], rtol=1e-6)
     np.testing.assert_allclose(speed[1:], ev[1:], rtol=1e-6)
     # Ego: its own quartic (t1 = ego_longitudinal_time), within the actuator limits.
-    t1e = CFG.ego_longitudinal_time
+    t1e = CFG.ego.longitudinal_time
     ego = trajectory.quartic(50.0, 10.0, 0.0, v1[0], (v1[0] - 10.0) / t1e, t1e)
     _, ev0, _ = trajectory.evaluate_quartic(ego, STEP_SECONDS)
-    ev0 = np.clip(ev0, 10.0 - CFG.ego_max_decel * STEP_SECONDS, 10.0 + CFG.ego_max_accel * 0.25)
+    ev0 = np.clip(ev0, 10.0 - CFG.ego.max_decel * STEP_SECONDS, 10.0 + CFG.ego.max_accel * 0.25)
     np.testing.assert_allclose(speed[0], min(float(ev0), 13.0), rtol=1e-5)
     np.testing.assert_allclose(x[0], 50.0 + 0.5 * (10.0 + speed[0]) * STEP_SECONDS, rtol=1e-6)
     np.testing.assert_allclose(y, root.y, atol=1e-5)  # everyone keeps the lane centre
@@ -70,10 +68,10 @@ def test_model_step_follows_the_polynomials_and_eq3():
     params, root = _root(close)
     v1, leader, d_safe = model.end_speeds(CFG, params, root)
     assert int(leader.index[0]) == 1 and int(leader.index[1]) == -1
-    np.testing.assert_allclose(d_safe[0], CFG.ego_d_safe + CFG.ego_d_safe_lon_erratic)
-    np.testing.assert_allclose(d_safe[1], CFG.exo_d_safe[1])
+    np.testing.assert_allclose(d_safe[0], CFG.ego.d_safe + CFG.ego.d_safe_lon_erratic)
+    np.testing.assert_allclose(d_safe[1], CFG.predictor.exo_d_safe[1])
     gap = 10.0 - 4.5
-    radicand = 16 + 2 * CFG.ego_a_max * (gap - float(d_safe[0]))
+    radicand = 16 + 2 * CFG.ego.a_max * (gap - float(d_safe[0]))
     np.testing.assert_allclose(v1[0], np.sqrt(max(0.0, radicand)))
 
 
@@ -95,10 +93,10 @@ def test_lateral_threat_rule_is_off_only_above_one():
     params, root = _root(inputs)
     assert float(params.lat_erratic[1]) == 1.0
     for threshold, expected in ((0.5, 5.0), (1.0, 5.0), (1.01, 13.0)):
-        cfg = dataclasses.replace(CFG, lateral_threat_probability=threshold)
+        cfg = with_settings(CFG, dict(lateral_threat_probability=threshold))
         assert float(model.lane_speed(cfg, params, root)) == pytest.approx(expected), threshold
     with pytest.raises(ValueError, match="lateral_threat_probability must be >= 0"):
-        CIDConfig(lateral_threat_probability=-0.1)
+        config_from_dict(dict(lateral_threat_probability=-0.1))
 
 
 def test_reward_terms_match_the_paper():
@@ -145,7 +143,7 @@ def test_lane_change_conflict_scores_the_first_overlap():
     """The leaf check of a lane change under way: a car beside in the target lane costs
     the paper's collision term at the first overlapping step; no change, no car, or a car
     in the ego's own lane cost nothing."""
-    cfg = dataclasses.replace(CFG, leaf_conflict_steps=8)
+    cfg = with_settings(CFG, dict(leaf_conflict_steps=8))
     n = cfg.leaf_conflict_steps
     # Both at the speed limit, so that the leaf value's speed profile is this one too.
     inputs = scene([(50.0, 1.5, 12.0), (50.0, 4.5, 12.0)], speed_limit=12.0)
@@ -156,7 +154,7 @@ def test_lane_change_conflict_scores_the_first_overlap():
     value = float(model.lane_change_conflict(cfg, params, changing, ego_x, ego_v))
     # Reference: step the same extrapolation by hand and find the first overlap.
     y_end = 4.5
-    lat = trajectory.quintic(1.5, 0.0, 0.0, y_end, cfg.lane_change_time)
+    lat = trajectory.quintic(1.5, 0.0, 0.0, y_end, cfg.predictor.lane_change_time)
     expected = 0.0
     for j in range(1, n + 1):
         y, vy, _ = trajectory.evaluate_quintic(lat, j * STEP_SECONDS)
@@ -185,7 +183,7 @@ def test_lane_change_conflict_scores_the_first_overlap():
 
 def test_route_aware_lane_term():
     """route_lane_factor scales the lane term until route_lane_distance before the goal."""
-    cfg = dataclasses.replace(CFG, route_lane_factor=0.05, route_lane_distance=150.0)
+    cfg = with_settings(CFG, dict(route_lane_factor=0.05, route_lane_distance=150.0))
     # Goal at 450 m: the ego in lane 1 (destination 0) at 6 m/s, v_max 12.
     for ego_x, factor in [(50.0, 0.05), (299.0, 0.05), (301.0, 1.0), (440.0, 1.0)]:
         inputs = scene([(ego_x, 4.5, 6.0), (ego_x - 40.0, 1.5, 6.0)], speed_limit=12.0)
@@ -200,7 +198,7 @@ def test_route_aware_lane_term():
     values, _ = jax.vmap(lambda k: model.rollout_value(cfg, params, k, root, cfg.depth))(keys)
     assert float(jnp.max(values)) <= float(model.upper_bound(cfg, params, root)) + 1e-4
     with pytest.raises(ValueError, match="route_lane_factor"):
-        CIDConfig(route_lane_factor=1.5)
+        config_from_dict(dict(route_lane_factor=1.5))
 
 
 def test_arriving_in_another_lane_keeps_its_lane_term():
@@ -328,8 +326,8 @@ def test_one_step_weights_average_to_one_under_q(close_erratic):
 def test_root_scenarios_weights_and_style_proposal():
     styles = [N, [0.9, 0.1, 0.0, 0.0], [0.5, 0.2, 0.2, 0.1]]
     inputs = scene([(50.0, 1.5, 10.0), (70.0, 1.5, 8.0), (60.0, 4.5, 9.0)], styles=styles)
-    params = belief.make_params(inputs, inputs.style_probs)
-    cfg = dataclasses.replace(CFG, num_scenarios=4096)
+    params = belief.make_params(CFG, inputs, inputs.style_probs)
+    cfg = with_settings(CFG, dict(num_scenarios=4096))
     states, w = belief.sample_scenarios(
         jax.random.key(5), cfg, inputs, params, inputs.intent_probs, inputs.style_probs, True
     )
@@ -347,22 +345,22 @@ def test_root_scenarios_weights_and_style_proposal():
 
 
 def test_config_validation_and_loading():
-    with pytest.raises(ValueError, match="num_scenarios must be an integer > 0"):
-        CIDConfig(num_scenarios=0)
+    with pytest.raises(ValueError, match="num_scenarios must be an int >= 1"):
+        config_from_dict(dict(num_scenarios=0))
     with pytest.raises(ValueError, match="num_scenarios"):
         load_config("cid", num_scenarios=-3)
     with pytest.raises(ValueError, match="unknown CID setting.*bogus"):
         config_from_dict({"bogus": 1})
     with pytest.raises(ValueError, match="sigma_lat must be 4 numbers"):
-        CIDConfig(sigma_lat=(0.1, 0.2))
+        config_from_dict(dict(sigma_lat=(0.1, 0.2)))
     with pytest.raises(FileNotFoundError, match="not found"):
         load_config("no-such-planner")
     with pytest.raises(ValueError, match="leaf_conflict_steps .* at most depth"):
-        CIDConfig(depth=4, leaf_conflict_steps=8)
+        config_from_dict(dict(depth=4, leaf_conflict_steps=8))
     with pytest.raises(ValueError, match="leaf_conflict_steps must be an integer >= 0"):
-        CIDConfig(leaf_conflict_steps=-1)
+        config_from_dict(dict(leaf_conflict_steps=-1))
     shipped = load_config("cid")
-    assert shipped.num_scenarios >= 100 and shipped.depth * STEP_SECONDS >= 5.0
+    assert shipped.search.num_scenarios >= 100 and shipped.depth * STEP_SECONDS >= 5.0
 
 
 def test_the_planner_models_the_nearest_vehicles_only():

@@ -5,8 +5,6 @@ module in a single call; optimistic = CID with every style belief set to NORMAL,
 exactly what the `optimistic` planner feeds its search (checked separately).
 """
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,7 +19,8 @@ from cidjax.cid import (
     planner_beliefs,
 )
 from cidjax.cid.belief import make_params, root_state
-from cidjax.evaluation.loop import lockstep_planner
+from cidjax.cid.config import with_settings
+from cidjax.planning import lockstep_planner
 from cidjax.types import Action
 from cidjax.world import SpeedMode
 
@@ -175,7 +174,7 @@ def test_illegal_actions_are_never_chosen(decisions):
     names, situations, command, info = decisions
     for i, name in enumerate(names):
         inputs = situations[name]
-        params = make_params(inputs, inputs.style_probs)
+        params = make_params(model_config(), inputs, inputs.style_probs)
         root = root_state(inputs, params, jnp.zeros(V, jnp.int32), jnp.zeros(V, jnp.int32))
         legal = np.asarray(model.legal_actions(model_config(), params, root))
         chosen = np.asarray(command.action[i])
@@ -221,7 +220,7 @@ def test_registry_variants_and_bad_settings():
     assert not planning.make_planner("cid-despot").config.use_importance
     assert planning.make_planner("pessimistic").belief == "pessimistic"
     assert planning.make_planner("optimistic").belief == "optimistic"
-    with pytest.raises(ValueError, match="num_scenarios must be an integer > 0"):
+    with pytest.raises(ValueError, match="num_scenarios must be an int >= 1"):
         planning.make_planner("cid", num_scenarios=0)
     with pytest.raises(ValueError, match="unknown CID setting"):
         planning.make_planner("cid", scenarios=10)
@@ -229,8 +228,11 @@ def test_registry_variants_and_bad_settings():
         planning.make_planner("cdi")
     with pytest.raises(ValueError, match="belief must be one of"):
         CIDPlanner(belief="paranoid")
-    config = dataclasses.replace(model_config(), num_scenarios=7)
-    assert planning.make_planner("cid", config=config).config.num_scenarios == 7
+    config = with_settings(model_config(), {"num_scenarios": 7})
+    assert planning.make_planner("cid", config=config).config.search.num_scenarios == 7
+    nested = planning.make_planner("cid", search={"num_trials": 3}, ego_d_safe=9.0).config
+    assert nested.search.num_trials == 3 and nested.ego.d_safe == 9.0
+    assert repr(planning.make_planner("cid")) == repr(planning.make_planner("cid"))
 
 
 def test_fixed_beliefs_of_the_variants():

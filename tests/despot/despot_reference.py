@@ -66,12 +66,16 @@ class ReferenceDespot:
     default policy from `depth` (the caller's model-specific reference rollout).
     """
 
-    def __init__(self, model, params, states, weights, randoms, rollout, root_obs=-1):
+    def __init__(
+        self, model, params, states, weights, randoms, rollout, root_obs=-1, model_params=None
+    ):
         self.model, self.params, self.randoms, self.rollout = model, params, randoms, rollout
         self.gamma = float(model.discount if params.discount is None else params.discount)
         self.weights = np.asarray(weights, np.float64) / np.sum(np.asarray(weights, np.float64))
-        self._step = jax.jit(jax.vmap(model.step, in_axes=(0, None, 0)))
-        self._ub = jax.jit(jax.vmap(model.upper_bound))
+        step = jax.vmap(model.step, in_axes=(None, 0, None, 0))
+        self._step = jax.jit(lambda *a: step(model_params, *a))
+        ub = jax.vmap(model.upper_bound, in_axes=(None, 0))
+        self._ub = jax.jit(lambda s: ub(model_params, s))
         self.num_nodes = 1
         self.num_trials = 0
         self.num_blocked = 0  # ExploitBlockers' prunings (lambda > 0)
@@ -231,13 +235,15 @@ class ReferenceDespot:
         )
 
 
-def per_scenario_rollout(model, params, randoms):
+def per_scenario_rollout(model, params, randoms, model_params=None):
     """The rollout of a per-scenario default policy (`model.default_policy`): each member
     runs on its own random stream until it ends, the stream ends (depth D) or
     `max_policy_sim_len` steps; returns the weighted undiscounted value from `depth`."""
     gamma = float(model.discount if params.discount is None else params.discount)
-    step = jax.jit(jax.vmap(model.step))
-    policy = jax.jit(jax.vmap(model.default_policy))
+    step_all = jax.vmap(model.step, in_axes=(None, 0, 0, 0))
+    policy_all = jax.vmap(model.default_policy, in_axes=(None, 0, 0, 0))
+    step = jax.jit(lambda *a: step_all(model_params, *a))
+    policy = jax.jit(lambda *a: policy_all(model_params, *a))
 
     def rollout(states, weights, members, depth, last_obs):
         k = len(weights)

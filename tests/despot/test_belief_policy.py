@@ -52,23 +52,23 @@ def test_belief_rollouts_equal_per_scenario_rollouts_of_the_same_policy():
 
     base = tag_model("shr")
     scenario_model = dataclasses.replace(
-        base, default_policy=lambda s, obs, r: per_obs(s[0], obs), name="tag-table"
+        base, default_policy=lambda p, s, obs, r: per_obs(s[0], obs), name="tag-table"
     )
     belief_model = dataclasses.replace(
         base,
         default_policy=None,
-        belief_policy=lambda st, w, sets, obs, n: per_obs(st[:, 0], obs),
+        belief_policy=lambda p, st, w, sets, obs, n: per_obs(st[:, 0], obs),
         name="tag-table-belief",
     )
     k = 64
     states, weights = _tag_scenarios(k, 0)
     params = SearchParams(num_scenarios=k, max_depth=30, num_nodes=1024, num_trials=12)
-    out_s, s_s = SEARCH(jax.random.PRNGKey(2), scenario_model, params, states, weights)
+    out_s, s_s = SEARCH(jax.random.PRNGKey(2), scenario_model, params, None, states, weights)
     tree_s = jax.device_get(s_s.tree)
     assert int(out_s.num_expansions) > 5
     for sets in (1, 3, 16):
         p = dataclasses.replace(params, belief_policy_sets=sets)
-        out_b, s_b = SEARCH(jax.random.PRNGKey(2), belief_model, p, states, weights)
+        out_b, s_b = SEARCH(jax.random.PRNGKey(2), belief_model, p, None, states, weights)
         assert int(out_b.scenario_steps) == int(out_s.scenario_steps)
         assert int(out_b.action) == int(out_s.action)
         _same_tree(tree_s, jax.device_get(s_b.tree))
@@ -82,10 +82,15 @@ def test_mode_state_policy_is_despots_mode():
     sets = rng.integers(-1, num_sets + 1, m).astype(np.int32)  # -1, num_sets: in no set
     states = np.stack([idx, np.arange(m)], axis=1).astype(np.int32)
     # The action reveals which entry was the mode: its position.
-    policy = mode_state_policy(lambda s: s[0], num_indices, lambda s: s[1])
+    policy = mode_state_policy(lambda p, s: s[0], num_indices, lambda p, s: s[1])
     acts = np.asarray(
-        jax.jit(policy, static_argnums=4)(
-            jnp.asarray(states), jnp.asarray(weights), jnp.asarray(sets), jnp.zeros(m, jnp.int32), 7
+        jax.jit(policy, static_argnums=5)(
+            None,
+            jnp.asarray(states),
+            jnp.asarray(weights),
+            jnp.asarray(sets),
+            jnp.zeros(m, jnp.int32),
+            7,
         )
     )
     checked = 0
@@ -128,7 +133,7 @@ def test_tag_mode_mdp_lower_bound_is_despots_observation_split_rollout():
     params = SearchParams(
         num_scenarios=k, max_depth=40, num_nodes=1024, num_trials=6, max_policy_sim_len=25
     )
-    out, s = SEARCH(jax.random.PRNGKey(7), model, params, states, weights)
+    out, s = SEARCH(jax.random.PRNGKey(7), model, params, None, states, weights)
     tree = jax.device_get(s.tree)
     randoms = jnp.asarray(s.keys)
     n = int(tree.num_nodes)
@@ -137,7 +142,7 @@ def test_tag_mode_mdp_lower_bound_is_despots_observation_split_rollout():
     rng = np.random.default_rng(0)
     nodes = [0] + sorted(rng.choice(np.arange(1, n), 6, replace=False).tolist())
     for node in nodes:
-        st, w, _ = NODE_SCENARIOS(model, params, s, jnp.int32(node))
+        st, w, _ = NODE_SCENARIOS(model, params, None, s, jnp.int32(node))
         st, w = np.asarray(st).copy(), np.asarray(w, np.float64)
         depth = int(tree.depth[node])
         stop = min(params.max_depth, depth + params.max_policy_sim_len)
@@ -154,12 +159,12 @@ def test_tag_mode_mdp_lower_bound_is_despots_observation_split_rollout():
 def test_belief_policy_contract_errors():
     base = tag_model()
     with pytest.raises(ValueError, match="exclude each other"):
-        dataclasses.replace(base, lower_bound=lambda s: jnp.float32(0.0))
+        dataclasses.replace(base, lower_bound=lambda p, s: jnp.float32(0.0))
     bad = dataclasses.replace(
-        base, belief_policy=lambda st, w, sets, obs, n: jnp.zeros((n,), jnp.int32), name="bad"
+        base, belief_policy=lambda p, st, w, sets, obs, n: jnp.zeros((n,), jnp.int32), name="bad"
     )
     states, weights = _tag_scenarios(16, 0)
     params = SearchParams(num_scenarios=16, max_depth=5, num_nodes=64, num_trials=1)
     with pytest.raises(ValueError, match="belief_policy must have shape"):
-        SEARCH(jax.random.PRNGKey(0), bad, params, states, weights)
+        SEARCH(jax.random.PRNGKey(0), bad, params, None, states, weights)
     assert isinstance(base, Model)

@@ -114,7 +114,7 @@ def test_scenario_compaction_gives_the_same_tree():
     trees = []
     for levels in (1, 4):
         p = dataclasses.replace(params, compaction_levels=levels)
-        out, state = SEARCH(jax.random.PRNGKey(1), tiger_model(), p, states, weights)
+        out, state = SEARCH(jax.random.PRNGKey(1), tiger_model(), p, None, states, weights)
         trees.append((out, jax.device_get(state.tree)))
     (out1, tree1), (out4, tree4) = trees
     assert int(out1.num_nodes) == int(out4.num_nodes) and int(out1.action) == int(out4.action)
@@ -148,7 +148,7 @@ def test_rollout_compaction_gives_the_same_values(default):
         )
         fn = jax.jit(
             lambda st, p=p: rollout_values(
-                model, p, randoms, st, obs, scenario, active, jnp.int32(2), weight, sets, 3
+                model, p, None, randoms, st, obs, scenario, active, jnp.int32(2), weight, sets, 3
             )
         )
         results.append(fn(states))
@@ -162,8 +162,8 @@ def test_rollout_compaction_gives_the_same_values(default):
 def test_rocksample_upper_bound_table_is_the_direct_bound():
     problem = rocksample(7, 8)
     rs_states = jnp.arange(49 << 8, dtype=jnp.int32)
-    table = jax.vmap(problem.model.upper_bound)(rs_states)
-    model_obj = problem.model.upper_bound.__self__
+    table = jax.vmap(problem.model.upper_bound, in_axes=(None, 0))(None, rs_states)
+    model_obj = problem.model.upper_bound.__wrapped__.__self__
     direct = jax.vmap(model_obj.upper_bound_direct)(rs_states)
     np.testing.assert_allclose(np.asarray(table), np.asarray(direct), rtol=1e-6)
 
@@ -205,7 +205,7 @@ def test_tag_tables_match_the_definition():
 
 @pytest.mark.parametrize(("n", "k"), [(7, 8), (15, 15)])
 def test_rocksample_step_tables_are_the_definition(n, k):
-    rs = rocksample(n, k).model.step.__self__
+    rs = rocksample(n, k).model.step.__wrapped__.__self__
     count = 50_000
     keys = jax.random.split(jax.random.PRNGKey(n), 3)
     states = jax.random.randint(keys[0], (count,), 0, n * n << k, dtype=jnp.int32)

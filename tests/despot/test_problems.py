@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import re
@@ -177,20 +178,22 @@ def test_bad_problem_specs_are_clear_errors(tmp_path, capsys, spec, message):
 def test_models_pass_the_boundary_checks(name):
     problem = get_problem(name)
     state = problem.sample_state(jax.random.PRNGKey(0))
-    check_model(problem.model, state, jnp.zeros((problem.model.num_random,), jnp.float32))
+    random = jnp.zeros((problem.model.num_random,), jnp.float32)
+    check_model(problem.model, problem.params, state, random)
 
 
 def test_rocksample_definition():
     problem = rocksample(7, 8)
-    model, rs_step = problem.model, problem.model.step
+    model = problem.model
+    rs_step = functools.partial(model.step, None)
     belief = problem.initial_belief(problem.sample_state(jax.random.PRNGKey(0)))
     assert belief.num_particles == 256
-    lb = jax.vmap(model.lower_bound)(belief.states)
-    ub = jax.vmap(model.upper_bound)(belief.states)
+    lb = jax.vmap(model.lower_bound, in_axes=(None, 0))(None, belief.states)
+    ub = jax.vmap(model.upper_bound, in_axes=(None, 0))(None, belief.states)
     assert np.all(np.asarray(ub) >= np.asarray(lb) - 1e-5)
     # All rocks bad: the MDP value is walking east (the EAST lower bound).
     bad = belief.states[0]
-    assert float(model.upper_bound(bad)) == pytest.approx(float(model.lower_bound(bad)))
+    assert float(model.upper_bound(None, bad)) == pytest.approx(float(model.lower_bound(None, bad)))
     # Exiting east from x = 6 ends the episode with +10.
     k = 8
     at_edge = jnp.int32(((3 * 7 + 6) << k) | 0xFF)
@@ -214,30 +217,32 @@ def test_tag_definition():
     problem = tag()
     model = problem.model
     same = jnp.array([10, 10, -1], jnp.int32)
-    out = model.step(same, jnp.int32(TAG), jnp.array([0.5, 0.5]))
+    out = model.step(None, same, jnp.int32(TAG), jnp.array([0.5, 0.5]))
     assert bool(out.terminal) and float(out.reward) == 10.0
     apart = jnp.array([0, 20, -1], jnp.int32)
-    out = model.step(apart, jnp.int32(TAG), jnp.array([0.5, 0.5]))
+    out = model.step(None, apart, jnp.int32(TAG), jnp.array([0.5, 0.5]))
     assert not bool(out.terminal) and float(out.reward) == -10.0
     # Opponent at (1, 4), robot at (5, 0): west 0.4, north is a wall (0.4 stays), stay 0.2.
     us = jax.random.uniform(jax.random.PRNGKey(0), (4000, 2))
-    outs = jax.vmap(lambda u: model.step(apart, jnp.int32(0), u))(us)
+    outs = jax.vmap(lambda u: model.step(None, apart, jnp.int32(0), u))(us)
     opp = np.asarray(outs.state[:, 1])
     assert np.mean(opp == 20) == pytest.approx(0.6, abs=0.03)
     assert np.mean(opp == 19) == pytest.approx(0.4, abs=0.03)
     # The shortest-path upper bound is optimistic for a state next to the opponent.
-    assert float(model.upper_bound(same)) == pytest.approx(10.0)
+    assert float(model.upper_bound(None, same)) == pytest.approx(10.0)
 
 
 def test_particle_filter_normalises_and_recovers():
     model = tiger_model()
     belief = ParticleBelief(jnp.array([0, 1], jnp.int32), jnp.array([0.5, 0.5], jnp.float32))
     heard_left = jnp.int32(0)
-    new, info = belief_update(jax.random.PRNGKey(0), model, belief, jnp.int32(2), heard_left, 0.0)
+    new, info = belief_update(
+        jax.random.PRNGKey(0), model, None, belief, jnp.int32(2), heard_left, 0.0
+    )
     np.testing.assert_allclose(np.asarray(new.weights), [0.85, 0.15], rtol=1e-5)
     assert not bool(info.recovered)
     # An impossible observation (nothing heard after listening) rejects every particle.
-    new, info = belief_update(jax.random.PRNGKey(0), model, belief, jnp.int32(2), jnp.int32(2))
+    new, info = belief_update(jax.random.key(0), model, None, belief, jnp.int32(2), jnp.int32(2))
     assert bool(info.recovered)
     np.testing.assert_allclose(float(jnp.sum(new.weights)), 1.0, rtol=1e-6)
 
@@ -248,6 +253,8 @@ def test_particle_filter_resamples_when_ess_is_low():
     belief = problem.initial_belief(state)
     # Not seeing the opponent removes the particles in the robot's cell; seeing it in
     # the robot's cell keeps only those: ESS collapses and the filter resamples.
-    new, info = belief_update(jax.random.PRNGKey(1), problem.model, belief, jnp.int32(4), 29)
+    new, info = belief_update(
+        jax.random.PRNGKey(1), problem.model, problem.params, belief, jnp.int32(4), 29
+    )
     assert bool(info.resampled) or bool(info.recovered)
     np.testing.assert_allclose(float(jnp.sum(new.weights)), 1.0, rtol=1e-5)

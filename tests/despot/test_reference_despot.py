@@ -39,7 +39,7 @@ def _rollout(name, model, params, randoms):
 
         return mode_rollout
     if model.lower_bound is not None:  # a closed-form lower bound (RockSample: go east)
-        bound = jax.jit(jax.vmap(model.lower_bound))
+        bound = jax.jit(lambda s: jax.vmap(model.lower_bound, in_axes=(None, 0))(None, s))
 
         def closed_form(states, weights, members, depth, last_obs):
             values = np.asarray(bound(states), np.float64)
@@ -71,7 +71,7 @@ def test_search_is_the_reference_despot(name, k, trials, sim_len, seed, lam):
         pruning_constant=lam,
     )
     states, weights = _scenarios(problem, k, seed)
-    out, s = SEARCH(jax.random.PRNGKey(seed + 2), model, params, states, weights)
+    out, s = SEARCH(jax.random.PRNGKey(seed + 2), model, params, None, states, weights)
     ref = ReferenceDespot(
         model, params, np.asarray(states), np.asarray(weights), np.asarray(s.keys),
         _rollout(name, model, params, s.keys),

@@ -35,8 +35,8 @@ def _scenarios(seed: int):
 def _proposal_model(ratio_fn) -> Model:
     base = tiger_model()
 
-    def proposal_step(state, action, key):
-        out = base.step(state, action, key)
+    def proposal_step(params, state, action, key):
+        out = base.step(params, state, action, key)
         return out, ratio_fn(state, action, out)
 
     return dataclasses.replace(base, proposal_step=proposal_step, name="tiger-is")
@@ -45,7 +45,7 @@ def _proposal_model(ratio_fn) -> Model:
 @pytest.fixture(scope="module")
 def tiger_run():
     states, weights = _scenarios(0)
-    out, state = SEARCH(jax.random.PRNGKey(1), tiger_model(), PARAMS, states, weights)
+    out, state = SEARCH(jax.random.PRNGKey(1), tiger_model(), PARAMS, None, states, weights)
     return out, jax.device_get(state.tree), state
 
 
@@ -65,7 +65,7 @@ def test_bounds_stay_ordered(tiger_run):
 def _check_weights(model, state, tree):
     n = int(tree.num_nodes)
     for node in range(n):
-        _, w, _ = NODE_SCENARIOS(model, PARAMS, state, jnp.int32(node))
+        _, w, _ = NODE_SCENARIOS(model, PARAMS, None, state, jnp.int32(node))
         assert float(jnp.sum(w)) == pytest.approx(float(tree.weight[node]), rel=1e-5, abs=1e-6)
     assert tree.weight[0] == pytest.approx(1.0, abs=1e-6)
     # Listening never terminates: its children's weights add up to the parent's weight.
@@ -89,7 +89,7 @@ def test_importance_sampling_with_q_equal_p_is_plain_despot(tiger_run):
     _, plain, _ = tiger_run
     model = _proposal_model(lambda s, a, out: jnp.float32(1.0))
     states, weights = _scenarios(0)
-    _, state = SEARCH(jax.random.PRNGKey(1), model, PARAMS, states, weights)
+    _, state = SEARCH(jax.random.PRNGKey(1), model, PARAMS, None, states, weights)
     tree = jax.device_get(state.tree)
     for field in dataclasses.fields(plain):
         np.testing.assert_array_equal(getattr(tree, field.name), getattr(plain, field.name))
@@ -102,11 +102,12 @@ def test_importance_weights_renormalised_per_action_node():
 
     model = _proposal_model(ratio)
     states, weights = _scenarios(3)
-    _, state = SEARCH(jax.random.PRNGKey(2), model, PARAMS, states, weights)
+    _, state = SEARCH(jax.random.PRNGKey(2), model, PARAMS, None, states, weights)
     tree = jax.device_get(state.tree)
     _check_weights(model, state, tree)
     # Weights differ from plain DESPOT's (the proposal had an effect).
-    _, w, _ = NODE_SCENARIOS(model, PARAMS, state, jnp.int32(int(tree.child_start[0, LISTEN])))
+    child = jnp.int32(int(tree.child_start[0, LISTEN]))
+    _, w, _ = NODE_SCENARIOS(model, PARAMS, None, state, child)
     member = np.asarray(w) > 0
     assert not np.allclose(np.asarray(w)[member], 1.0 / K)
 
@@ -114,7 +115,7 @@ def test_importance_weights_renormalised_per_action_node():
 def test_same_seed_same_tree(tiger_run):
     _, first, _ = tiger_run
     states, weights = _scenarios(0)
-    _, again = SEARCH(jax.random.PRNGKey(1), tiger_model(), PARAMS, states, weights)
+    _, again = SEARCH(jax.random.PRNGKey(1), tiger_model(), PARAMS, None, states, weights)
     again = jax.device_get(again.tree)
     for field in dataclasses.fields(first):
         np.testing.assert_array_equal(getattr(again, field.name), getattr(first, field.name))
@@ -126,11 +127,11 @@ def test_batched_equals_unbatched():
     scen = [_scenarios(s) for s in seeds]
     states = jnp.stack([s for s, _ in scen])
     weights = jnp.stack([w for _, w in scen])
-    batched = jax.jit(jax.vmap(lambda k, s, w: search(k, tiger_model(), PARAMS, s, w)))(
+    batched = jax.jit(jax.vmap(lambda k, s, w: search(k, tiger_model(), PARAMS, None, s, w)))(
         keys, states, weights
     )
     for i in range(3):
-        single, _ = SEARCH(keys[i], tiger_model(), PARAMS, scen[i][0], scen[i][1])
+        single, _ = SEARCH(keys[i], tiger_model(), PARAMS, None, scen[i][0], scen[i][1])
         assert int(batched.action[i]) == int(single.action)
         assert int(batched.num_trials[i]) == int(single.num_trials)
         assert int(batched.num_nodes[i]) == int(single.num_nodes)
@@ -144,18 +145,22 @@ def _lockstep_matches_separate(model, params, states, weights, keys):
     lockstep = dataclasses.replace(params, batch_axis="searches")
 
     def one(k, st, w):
-        out, state = search_with_state(k, model, lockstep, st, w)
+        out, state = search_with_state(k, model, lockstep, None, st, w)
         return out, state.tree
 
     batched, trees = jax.jit(jax.vmap(one, axis_name="searches"))(keys, states, weights)
-    via_api = jax.jit(lambda k, st, w: search_batch(k, model, params, st, w, vectorize=True))(
+    via_api = jax.jit(lambda k, st, w: search_batch(k, model, params, None, st, w, vectorize=True))(
         keys, states, weights
     )
+    via_map = jax.jit(lambda k, st, w: search_batch(k, model, params, None, st, w))(
+        keys, states, weights
+    )
+    np.testing.assert_array_equal(via_map.action, batched.action)
     np.testing.assert_array_equal(via_api.action, batched.action)
     trees = jax.device_get(trees)
     for i in range(keys.shape[0]):
         pick = lambda x, i=i: x[i]  # noqa: E731
-        out, state = SEARCH(keys[i], model, params, *jax.tree.map(pick, (states, weights)))
+        out, state = SEARCH(keys[i], model, params, None, *jax.tree.map(pick, (states, weights)))
         assert int(batched.action[i]) == int(out.action)
         assert int(batched.num_trials[i]) == int(out.num_trials)
         assert int(batched.scenario_steps[i]) == int(out.scenario_steps)
@@ -208,7 +213,7 @@ def test_batch_axis_is_validated():
 def test_capacity_exhaustion_is_reported():
     params = dataclasses.replace(PARAMS, num_nodes=6)
     states, weights = _scenarios(0)
-    out, state = SEARCH(jax.random.PRNGKey(1), tiger_model(), params, states, weights)
+    out, state = SEARCH(jax.random.PRNGKey(1), tiger_model(), params, None, states, weights)
     tree = state.tree
     assert bool(out.capacity_exhausted)
     assert int(out.num_nodes) <= 6
@@ -219,8 +224,8 @@ def test_capacity_exhaustion_is_reported():
 def _bad_model(**changes) -> Model:
     base = tiger_model()
 
-    def step(state, action, key):
-        out = base.step(state, action, key)
+    def step(params, state, action, key):
+        out = base.step(params, state, action, key)
         return dataclasses.replace(out, **{k: f(out) for k, f in changes.items()})
 
     return dataclasses.replace(base, step=step, name="bad-tiger")
@@ -238,13 +243,13 @@ def _bad_model(**changes) -> Model:
 def test_wrong_shape_or_dtype_is_a_clear_error(changes, message):
     states, weights = _scenarios(0)
     with pytest.raises(ValueError, match=message):
-        search(jax.random.PRNGKey(0), _bad_model(**changes), PARAMS, states, weights)
+        search(jax.random.PRNGKey(0), _bad_model(**changes), PARAMS, None, states, weights)
 
 
 def test_wrong_scenario_count_is_a_clear_error():
     states, weights = _scenarios(0)
     with pytest.raises(ValueError, match="num_scenarios=32"):
-        search(jax.random.PRNGKey(0), tiger_model(), PARAMS, states[:5], weights[:5])
+        search(jax.random.PRNGKey(0), tiger_model(), PARAMS, None, states[:5], weights[:5])
 
 
 def test_params_validation():
@@ -262,7 +267,7 @@ def test_regularised_search_with_pruning_runs(tiger_run):
     _, plain, _ = tiger_run
     params = dataclasses.replace(PARAMS, pruning_constant=0.5)
     states, weights = _scenarios(0)
-    out, state = SEARCH(jax.random.PRNGKey(1), tiger_model(), params, states, weights)
+    out, state = SEARCH(jax.random.PRNGKey(1), tiger_model(), params, None, states, weights)
     tree = jax.device_get(state.tree)
     n = int(tree.num_nodes)
     assert int(out.num_trials) > 0 and int(out.action) in (0, 1, 2)
@@ -274,17 +279,55 @@ def test_timed_search_runs_trials_within_its_budget():
     states, weights = _scenarios(0)
     model = tiger_model()
     # The first call compiles; the second is timed.
-    search_for_time(jax.random.PRNGKey(1), model, PARAMS, states, weights, 0.05)
-    out, used = search_for_time(jax.random.PRNGKey(1), model, PARAMS, states, weights, 0.05)
+    search_for_time(jax.random.PRNGKey(1), model, PARAMS, None, states, weights, 0.05)
+    out, used = search_for_time(jax.random.key(1), model, PARAMS, None, states, weights, 0.05)
     assert int(out.num_trials) >= 1 and int(out.action) == LISTEN
     assert used < 5.0
     batched, _ = search_for_time(
         jax.random.split(jax.random.PRNGKey(1), 2),
         model,
         PARAMS,
+        None,
         jnp.stack([states, states]),
         jnp.stack([weights, weights]),
         0.05,
         batched=True,
     )
     assert batched.action.shape == (2,) and np.all(np.asarray(batched.num_trials) >= 1)
+
+
+def test_typed_and_raw_keys_give_the_same_search(tiger_run):
+    out, _, _ = tiger_run
+    states, weights = _scenarios(0)
+    typed, _ = SEARCH(jax.random.key(1), tiger_model(), PARAMS, None, states, weights)
+    for field in dataclasses.fields(out):
+        np.testing.assert_array_equal(getattr(typed, field.name), getattr(out, field.name))
+    keys = jax.random.split(jax.random.key(5), 2)
+    batch = jax.tree.map(lambda x: jnp.stack([x, x]), (states, weights))
+    run = jax.jit(lambda k, st, w: search_batch(k, tiger_model(), PARAMS, None, st, w))
+    np.testing.assert_array_equal(
+        run(keys, *batch).root_lower, run(jax.random.key_data(keys), *batch).root_lower
+    )
+
+
+def test_model_params_are_traced_not_static():
+    """A model parameter (Tiger's listening accuracy) reaches every model call as a traced
+    value: new values give new searches without a new compilation."""
+    base = tiger_model()
+
+    def step(params, state, action, random):
+        out = base.step(params["unused"], state, action, random)
+        heard = jnp.where(random[0] < params["accuracy"], state, 1 - state)
+        return out.replace(obs=jnp.where(action == LISTEN, heard, out.obs).astype(jnp.int32))
+
+    model = dataclasses.replace(base, step=step, name="tiger-accuracy")
+    states, weights = _scenarios(0)
+    run = jax.jit(search, static_argnums=(1, 2))
+    outs = [
+        run(jax.random.PRNGKey(1), model, PARAMS, {"accuracy": a, "unused": None}, states, weights)
+        for a in (jnp.float32(0.85), jnp.float32(0.5))
+    ]
+    assert run._cache_size() == 1
+    plain = SEARCH(jax.random.PRNGKey(1), base, PARAMS, None, states, weights)[0]
+    np.testing.assert_array_equal(outs[0].q_lower, plain.q_lower)
+    assert not np.array_equal(outs[1].q_lower, plain.q_lower)

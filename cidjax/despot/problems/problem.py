@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import Any
 
 import jax
 
@@ -15,7 +16,10 @@ from cidjax.despot.belief import ParticleBelief
 class Problem:
     """A POMDP benchmark (static, hashable).
 
-    name: CLI name. model: the solver's `Model`.
+    name: CLI name. model: the solver's `Model`. params: the model's parameters (`Params`,
+        any pytree; None for a model without any), handed to every model call; not part
+        of the problem's hash or equality (the jitted episode functions take it as an
+        argument).
     initial_belief: `initial_belief(true_state) -> ParticleBelief` (P particles, jit-able);
         it may read only the observable part of the true start state (Tag: the robot cell).
     sample_state: `sample_state(key) -> State` the hidden true initial state (jit-able).
@@ -30,3 +34,4 @@ class Problem:
     sample_state: Callable[[jax.Array], State]
     max_steps: int = 90
     resample_threshold: float = 0.0
+    params: Any = dataclasses.field(default=None, hash=False, compare=False)

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cidjax.despot.base import Model, StepOutput
+from cidjax.despot.base import Model, StepOutput, ignore_params
 from cidjax.despot.belief import ParticleBelief
 from cidjax.despot.problems.problem import Problem
 
@@ -262,11 +262,11 @@ def rocksample(n: int = 7, k: int = 8, max_steps: int = 90) -> Problem:
     model = Model(
         num_actions=5 + k,
         discount=DISCOUNT,
-        step=rs.step,
-        upper_bound=rs.upper_bound,
-        lower_bound=rs.lower_bound,
-        default_policy=rs.default_policy,
-        obs_likelihood=rs.obs_likelihood,
+        step=ignore_params(rs.step),
+        upper_bound=ignore_params(rs.upper_bound),
+        lower_bound=ignore_params(rs.lower_bound),
+        default_policy=ignore_params(rs.default_policy),
+        obs_likelihood=ignore_params(rs.obs_likelihood),
         num_random=1,
         name=f"rocksample-{n}-{k}",
     )

@@ -37,7 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cidjax.despot.base import Model, StepOutput, mode_state_policy
+from cidjax.despot.base import Model, StepOutput, ignore_params, mode_state_policy
 from cidjax.despot.belief import ParticleBelief
 from cidjax.despot.problems.problem import Problem
 
@@ -185,13 +185,18 @@ class _Tag:
         the robot cell (observed, moved by the shared actions) and so one part, whose mode
         over the opponent's cell is the mode over (robot, opponent)."""
         seen = last_obs == self.num_cells
-        act = self._mode_policy(states, jnp.where(seen, 0.0, weights), sets, last_obs, num_sets)
+        weights = jnp.where(seen, 0.0, weights)
+        act = self._mode_policy(None, states, weights, sets, last_obs, num_sets)
         return jnp.where(seen, TAG, act).astype(jnp.int32)
 
     @functools.cached_property
     def _mode_policy(self):
         nc = self.num_cells
-        return mode_state_policy(lambda s: s[1], nc, lambda s: self.mdp_action[s[0] * nc + s[1]])
+        return mode_state_policy(
+            ignore_params(lambda s: s[1]),
+            nc,
+            ignore_params(lambda s: self.mdp_action[s[0] * nc + s[1]]),
+        )
 
     def initial_belief(self, rob: jax.Array, num_particles: int) -> ParticleBelief:
         opp = jnp.arange(num_particles, dtype=jnp.int32) % self.num_cells
@@ -252,10 +257,10 @@ def tag_model(default: str = "mode-mdp") -> Model:
     return Model(
         num_actions=5,
         discount=DISCOUNT,
-        step=t.step,
-        upper_bound=t.upper_bound,
-        default_policy=None if mode else t.default_policy,
-        belief_policy=t.mode_mdp_policy if mode else None,
+        step=ignore_params(t.step),
+        upper_bound=ignore_params(t.upper_bound),
+        default_policy=None if mode else ignore_params(t.default_policy),
+        belief_policy=ignore_params(t.mode_mdp_policy) if mode else None,
         num_random=2,
         name="tag" if mode else "tag-shr",
     )

@@ -10,9 +10,10 @@ total discounted return whose optimum the tests compute independently. `episodic
 the classic continuing problem, where opening a door resets the tiger uniformly at random.
 
 Observation keys: 0 = heard left, 1 = heard right, 2 = nothing (after opening a door).
-State: int32[] the tiger's door. Bounds: upper = +10 (open the right door now; 10/(1-gamma)
-when continuing); default policy: open the door opposite to the one last heard, listen when
-nothing was heard yet (a real policy over observations, so its value is a lower bound).
+State: int32[] the tiger's door; the model has no parameters (`params`: None). Bounds:
+upper = +10 (open the right door now; 10/(1-gamma) when continuing); default policy: open
+the door opposite to the one last heard, listen when nothing was heard yet (a real policy
+over observations, so its value is a lower bound).
 """
 
 from __future__ import annotations
@@ -32,7 +33,10 @@ NOISE = 0.15
 DISCOUNT = 0.95
 
 
-def _step(state: jax.Array, action: jax.Array, random: jax.Array, episodic: bool) -> StepOutput:
+def _step(
+    params: None, state: jax.Array, action: jax.Array, random: jax.Array, episodic: bool
+) -> StepOutput:
+    del params
     u = random[0]
     listen = action == LISTEN
     heard = jnp.where(u < 1.0 - NOISE, state, 1 - state)
@@ -48,15 +52,20 @@ def _step(state: jax.Array, action: jax.Array, random: jax.Array, episodic: bool
     return StepOutput(next_state.astype(jnp.int32), reward.astype(jnp.float32), obs, terminal)
 
 
-def _obs_likelihood(next_state: jax.Array, action: jax.Array, obs: jax.Array) -> jax.Array:
+def _obs_likelihood(
+    params: None, next_state: jax.Array, action: jax.Array, obs: jax.Array
+) -> jax.Array:
+    del params
     listen = action == LISTEN
     p_listen = jnp.where(obs == next_state, 1.0 - NOISE, NOISE)
     p_open = jnp.where(obs == NOTHING, 1.0, 0.0)
     return jnp.where(listen, jnp.where(obs == NOTHING, 0.0, p_listen), p_open).astype(jnp.float32)
 
 
-def _default_policy(state: jax.Array, last_obs: jax.Array, key: jax.Array) -> jax.Array:
-    del state, key
+def _default_policy(
+    params: None, state: jax.Array, last_obs: jax.Array, key: jax.Array
+) -> jax.Array:
+    del params, state, key
     return jnp.where(
         last_obs == HEAR_LEFT, OPEN_RIGHT, jnp.where(last_obs == HEAR_RIGHT, OPEN_LEFT, LISTEN)
     ).astype(jnp.int32)
@@ -70,7 +79,7 @@ def tiger_model(episodic: bool = True) -> Model:
         num_actions=3,
         discount=DISCOUNT,
         step=functools.partial(_step, episodic=episodic),
-        upper_bound=lambda s: jnp.float32(upper),
+        upper_bound=lambda params, s: jnp.float32(upper),
         default_policy=_default_policy,
         obs_likelihood=_obs_likelihood,
         num_random=1,
