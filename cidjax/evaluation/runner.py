@@ -176,19 +176,6 @@ class EpisodeResult:
         """The JSON line of `episodes.jsonl`."""
         return dataclasses.asdict(self)
 
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> EpisodeResult:
-        """An `episodes.jsonl` line as a result (keys it does not know are refused)."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        missing = sorted(names - set(data))
-        if unknown or missing:
-            raise ValueError(
-                f"episode record: unknown key(s) {unknown}, missing key(s) {missing}; "
-                f"expected {sorted(names)}"
-            )
-        return cls(**data)
-
 
 @dataclasses.dataclass
 class EpisodeTrace:
