@@ -232,7 +232,7 @@ class CIDConfig:
     @property
     def discount(self) -> float:
         """gamma (`search.discount`)."""
-        return float(self.search.discount)
+        return float(self.search.discount or 0.0)  # never None: checked in __post_init__
 
     @property
     def value_steps(self) -> int:
@@ -368,12 +368,12 @@ def with_settings(config: CIDConfig, values: dict[str, Any], source: str = "conf
     sections: dict[str | None, dict[str, Any]] = {}
     for key, value in values.items():
         if key in _SECTIONS and isinstance(value, dict):
-            fields = {f.name for f in dataclasses.fields(_SECTIONS[key])}
-            bad = sorted(set(value) - fields)
+            names = {f.name for f in dataclasses.fields(_SECTIONS[key])}
+            bad = sorted(set(value) - names)
             if bad:
                 raise ValueError(
                     f"{source}: unknown CID setting(s) {', '.join(f'{key}.{b}' for b in bad)}; "
-                    f"allowed in {key}: {', '.join(sorted(fields))}"
+                    f"allowed in {key}: {', '.join(sorted(names))}"
                 )
             sections.setdefault(key, {}).update({f: _clean(f, v) for f, v in value.items()})
         elif key in _SECTIONS:
@@ -383,6 +383,7 @@ def with_settings(config: CIDConfig, values: dict[str, Any], source: str = "conf
             sections.setdefault(section, {})[field] = _clean(field, value)
     top = dict(sections.pop(None, {}))
     for section, fields in sections.items():
+        assert section is not None  # the top-level entries were popped above
         top[section] = dataclasses.replace(top.get(section, getattr(config, section)), **fields)
     return dataclasses.replace(config, **top)
 

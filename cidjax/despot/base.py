@@ -442,7 +442,7 @@ def check_step_output(out: Any, state: State, where: str) -> None:
         raise ValueError(f"{where} must return a StepOutput, got {type(out).__name__}")
     in_struct = jax.tree_util.tree_structure(state)
     out_struct = jax.tree_util.tree_structure(out.state)
-    if in_struct != out_struct:
+    if str(in_struct) != str(out_struct):
         raise ValueError(
             f"{where}: StepOutput.state has pytree structure {out_struct}, expected {in_struct}"
         )

@@ -31,6 +31,7 @@ How it maps onto arrays, and where each part lives:
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 
@@ -77,11 +78,12 @@ def check_model(model: Model, model_params: Params, state: State, key: jax.Array
     if model.default_policy is not None:
         act = jax.eval_shape(model.default_policy, mp, state, jnp.int32(0), key)
         base.check_scalar(act, jnp.integer, f"{model.name}: default_policy")
-    if model.belief_policy is not None:
+    belief_policy = model.belief_policy
+    if belief_policy is not None:
         pair = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), state)
         obs2 = jnp.zeros((2,), jnp.int32)
         acts = jax.eval_shape(
-            lambda p, st: model.belief_policy(
+            lambda p, st: belief_policy(
                 p, st, jnp.ones((2,), jnp.float32), jnp.array([0, 1], jnp.int32), obs2, 3
             ),
             mp,
@@ -152,7 +154,8 @@ def search_init(
     lower, upper, util = init_bounds(model, params, jnp.sum(w * lb), jnp.sum(w * ub), jnp.int32(0))
     # A*K slack slots: one expansion's window always fits.
     tree = empty_tree(n, a, params.max_depth, slack=a * k)
-    tree = tree.replace(
+    tree = dataclasses.replace(
+        tree,
         weight=tree.weight.at[_ROOT].set(1.0),
         lower=tree.lower.at[_ROOT].set(lower),
         upper=tree.upper.at[_ROOT].set(upper),
@@ -283,7 +286,8 @@ def search_continue(
         return s, w
 
     s, w = jax.lax.while_loop(cond, body, (s, w))
-    return s.replace(
+    return dataclasses.replace(
+        s,
         cur=w.cur,
         in_trial=w.in_trial,
         done=w.done,

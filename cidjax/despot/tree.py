@@ -143,6 +143,6 @@ def weu(tree: Tree, node: jax.Array, xi: float) -> jax.Array:
     )
 
 
-def take_state(states: State, index: jax.Array) -> State:
+def take_state(states: State, index: jax.Array | int) -> State:
     """Index the leading axis of every leaf of a batched state pytree."""
     return jax.tree_util.tree_map(lambda x: x[index], states)
