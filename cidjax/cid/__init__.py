@@ -13,7 +13,7 @@ from cidjax.cid.config import (
     load_config,
     with_settings,
 )
-from cidjax.cid.model import CIDParams, CIDState, StepOutput, StyleParams
+from cidjax.cid.model import CIDParams, CIDState, ModelStep, StyleParams
 from cidjax.cid.planners import (
     BELIEF_MODES,
     CIDPlanner,
@@ -35,7 +35,7 @@ __all__ = [
     "PredictorConfig",
     "ProposalConfig",
     "RewardConfig",
-    "StepOutput",
+    "ModelStep",
     "StyleParams",
     "config_from_dict",
     "despot_model",

@@ -406,7 +406,7 @@ def observation_key(config: CIDConfig, params: CIDParams, state: CIDState) -> ja
 
 
 @struct.dataclass
-class StepOutput:
+class ModelStep:
     """What one model step returns (unbatched).
 
     Attributes:
@@ -432,7 +432,7 @@ def step(
     action: jax.Array,
     use_proposal: bool = False,
     noise: bool = True,
-) -> StepOutput:
+) -> ModelStep:
     """One 0.25 s transition of the CID POMDP for ego `action` (unbatched, pure).
 
     With `use_proposal` the exo noise is drawn from the importance proposal q
@@ -482,7 +482,7 @@ def step(
     done = hit | arrived
     moved = moved.replace(terminal=done, collided=hit)
     next_state = jax.tree.map(lambda old, new: jnp.where(state.terminal, old, new), state, moved)
-    return StepOutput(
+    return ModelStep(
         state=next_state,
         reward=jnp.where(state.terminal, 0.0, r),
         obs_key=observation_key(config, params, next_state),

@@ -47,7 +47,7 @@ def planner_beliefs(mode: str, inputs: PlannerInputs) -> tuple[jax.Array, jax.Ar
     return inputs.intent_probs, fixed
 
 
-def _as_despot(out: cid_model.StepOutput):
+def _as_despot(out: cid_model.ModelStep):
     """The CID model's step output as the solver's `StepOutput`."""
     from cidjax.despot import StepOutput
 
