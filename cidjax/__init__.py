@@ -15,4 +15,4 @@ Subpackages, one idea each:
 from cidjax.types import Action, Intent, Style
 
 __all__ = ["Action", "Intent", "Style"]
-__version__ = "0.3.0"
+__version__ = "0.4.0"
