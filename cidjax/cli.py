@@ -28,14 +28,29 @@ LEGACY_USER_ERRORS: dict[str, tuple[type[Exception], ...]] = {
 (their owner has not switched to `UserError` yet): those count as user errors there."""
 
 
+START_HERE = """start here:
+  # a short comparison of all planners on adversarial episodes, into results/evaluate
+  cidjax evaluate
+  # one episode of the paper's scenario 1, animated
+  cidjax simulate --scenario scenario-1 --seed 0 --render out.gif"""
+"""The epilog of `cidjax --help` (tests/test_entry_point.py parses its invocations)."""
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with every discovered sub-command."""
     parser = argparse.ArgumentParser(
         prog="cidjax",
-        description="CID planning (IS-DESPOT) for adversarial urban driving, in JAX.",
+        description=(
+            "CID planning (IS-DESPOT) for adversarial urban driving, in JAX: simulate "
+            "scenarios, train and report the intent / style classifiers, evaluate and "
+            "compare planners, benchmark the POMDP solver. `cidjax COMMAND --help` shows "
+            "what a command writes, its flags and examples."
+        ),
+        epilog=START_HERE,
+        formatter_class=commands.HelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"cidjax {__version__}")
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", title="commands")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         if info.name.startswith("_"):
             continue

@@ -4,37 +4,79 @@ from __future__ import annotations
 
 import argparse
 
-from cidjax.commands import check_output_dir, check_output_file
+from cidjax.commands import add_command, check_output_dir, check_output_file
 from cidjax.errors import UserError
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "classify-report",
-        help="Table I: LSTM vs rule-based vs TSF on the test set, confusion matrices",
+        help="Table I: LSTM vs rule-based vs TSF classifiers",
         description=(
-            "Evaluate the LSTM classifier, the rule-based baseline and the time series "
-            "forest on the held-out test split of the config's dataset; print accuracy and "
-            "weighted precision/recall/F1, write one confusion-matrix plot per method, and "
-            "(style) the Bayes filter over 2 s against a single 1 s window."
+            "The paper's Table I for one task: the LSTM classifier, the rule-based baseline "
+            "and the time series forest (TSF) on the held-out test split of the config's "
+            "dataset (simulated and cached on first use). Prints accuracy and weighted "
+            "precision/recall/F1 and, for style, the Bayes filter over 2 s against a single "
+            "1 s window; writes one confusion-matrix plot per method "
+            "(<--out>/confusion_<task>_<method>.png) and, with --json, all the numbers."
+        ),
+        examples=(
+            "cidjax classify-report --task style --json style.json",
+            "# without the slow TSF baseline",
+            "cidjax classify-report --task intent --no-tsf --out reports/intent",
+            "# your own weights, after `cidjax train configs/inference/style.yaml`",
+            "cidjax classify-report --task style --weights runs/style --json runs/style/table.json",
         ),
     )
-    parser.add_argument("--task", required=True, choices=["style", "intent"])
     parser.add_argument(
-        "--config", default=None, help="training config (default configs/inference/<task>.yaml)"
+        "--task",
+        required=True,
+        choices=["style", "intent"],
+        help="which classifier: style (the driver's driving style) or intent (the "
+        "manoeuvre: keep the lane or change left / right)",
     )
     parser.add_argument(
-        "--weights", default=None, help="classifier.npz or workdir (default: shipped weights)"
+        "--config",
+        default=None,
+        metavar="CONFIG.yaml",
+        help="training config whose dataset and seed are used (default: the shipped "
+        "configs/inference/<task>.yaml)",
     )
-    parser.add_argument("--json", default=None, help="write all figures to this JSON file")
-    parser.add_argument("--out", default="reports", help="directory of the confusion plots")
-    parser.add_argument("--cache-dir", default=None, help="dataset cache directory")
+    parser.add_argument(
+        "--weights",
+        default=None,
+        metavar="FILE.npz|DIR",
+        help="the LSTM to evaluate: a classifier.npz or a `cidjax train` workdir (default: "
+        "the shipped weights of --task)",
+    )
+    parser.add_argument(
+        "--json", default=None, metavar="FILE.json", help="also write all numbers to this file"
+    )
+    parser.add_argument(
+        "--out", default="reports", metavar="DIR", help="folder of the confusion-matrix plots"
+    )
+    parser.add_argument(
+        "--cache-dir",
+        default=None,
+        metavar="DIR",
+        help="folder of the cached datasets (default: $CIDJAX_CACHE_DIR/datasets, else "
+        "~/.cache/cidjax/datasets)",
+    )
     parser.add_argument("--no-tsf", action="store_true", help="skip the (slow) TSF baseline")
     parser.add_argument(
-        "--tsf-max-train", type=int, default=5000, help="training windows for TSF (subsample)"
+        "--tsf-max-train",
+        type=int,
+        default=5000,
+        metavar="N",
+        help="TSF trains on at most N training windows (a subsample; >= 10)",
     )
     parser.add_argument(
-        "--tsf-trees", type=int, default=500, help="TSF trees (the paper: 500, depth 10)"
+        "--tsf-trees",
+        type=int,
+        default=500,
+        metavar="N",
+        help="number of TSF trees, >= 1 (the paper: 500, of depth 10)",
     )
     parser.set_defaults(func=run)
 

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cidjax.commands import check_output_dir, split_names, user_input
+from cidjax.commands import add_command, check_output_dir, split_names, user_input
 from cidjax.errors import UserError, UserFileNotFoundError
 
 if TYPE_CHECKING:
@@ -60,24 +60,72 @@ def load_eval_config(path: Path | str) -> dict[str, Any]:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "evaluate",
-        help="evaluate planners on a scenario suite (collision rate, travel time)",
+        help="run planners on a scenario suite; tables, plots, GIFs",
         description=(
-            "Run every planner on the same episodes of a suite, write episodes.jsonl as "
-            "episodes finish (an interrupted run resumes), then summary.json, table.md "
-            "(also per scenario), table.csv, tradeoff.png, scenarios.png and GIFs into "
-            "--out. Without arguments: a short adversarial comparison of all planners "
+            "Run every planner on the same episodes of a scenario suite and compare their "
+            "collision rate and travel time (the paper's Tables II and III). Writes into "
+            "--out: episodes.jsonl as episodes finish (rerun the same command to resume an "
+            "interrupted run), then summary.json, table.md (also per scenario), table.csv, "
+            "tradeoff.png, scenarios.png and GIFs (gifs/); prints the table. Settings come "
+            "from --config; the flags override it. Without arguments: a short adversarial "
+            "comparison of all planners, 2 episodes each, into results/evaluate "
             "(configs/evaluation/default.yaml)."
         ),
+        examples=(
+            "cidjax evaluate",
+            "cidjax evaluate --suite adversarial --episodes 100 --seed 0 --out results/adversarial",
+            "# the paper's Table III run (100 episodes per planner)",
+            "cidjax evaluate --config configs/evaluation/paper.yaml --suite normal "
+            "--out results/normal",
+            "# a planner of your own next to a built-in one",
+            "cidjax evaluate --plugin examples/custom_planner.py --planners "
+            "cautious-follower,reactive --suite scenario-2 --episodes 4 --no-gifs",
+        ),
     )
-    parser.add_argument("--config", default=str(DEFAULT_CONFIG), help="evaluation YAML")
-    parser.add_argument("--suite", help="adversarial, normal or scenario-1 .. scenario-5")
-    parser.add_argument("--planners", help="comma-separated planner names")
-    parser.add_argument("--episodes", type=int, help="episodes per planner (> 0)")
-    parser.add_argument("--seed", type=int, help="seed of the run (same seed, same table)")
-    parser.add_argument("--out", help="output folder")
-    parser.add_argument("--batch-size", type=int, help="episodes run at once")
+    parser.add_argument(
+        "--config",
+        default=str(DEFAULT_CONFIG),
+        metavar="EVAL.yaml",
+        help="evaluation settings (default: the shipped configs/evaluation/default.yaml; "
+        "configs/evaluation/paper.yaml is the paper's run)",
+    )
+    parser.add_argument(
+        "--suite",
+        help="adversarial, normal or one scenario, scenario-1 .. scenario-5 (see `cidjax "
+        "scenarios`; default: the config's suite)",
+    )
+    parser.add_argument(
+        "--planners",
+        metavar="NAME,NAME",
+        help="comma-separated planner names, e.g. cid,reactive (default: the config's "
+        "planners; the shipped configs list all seven built-in ones)",
+    )
+    parser.add_argument(
+        "--episodes",
+        type=int,
+        metavar="N",
+        help="episodes per planner, > 0 (default: the config's; 2 in default.yaml)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        help="seed of the run, >= 0; the same seed gives the same episodes and table "
+        "(default: the config's; 0)",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output folder (default: the config's; results/evaluate in default.yaml)",
+    )
+    parser.add_argument(
+        "--batch-size",
+        type=int,
+        metavar="N",
+        help="episodes run at once, > 0 (default: the config's batch_size)",
+    )
     parser.add_argument(
         "--world",
         metavar="WORLD.yaml",
@@ -91,7 +139,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="import this first (repeatable): code that registers planners of your own with "
         "cidjax.planning.register_planner (see examples/custom_planner.py)",
     )
-    parser.add_argument("--no-gifs", action="store_true", help="skip the animated GIFs")
+    parser.add_argument(
+        "--no-gifs", action="store_true", help="skip the animated GIFs (config: gifs: false)"
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from cidjax.commands import add_command
 from cidjax.io import atomic_write_json
 
 PROBLEMS = (
@@ -25,10 +26,28 @@ PROBLEMS = (
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the `pomdp-bench` parser."""
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "pomdp-bench",
-        help="benchmark the DESPOT solver on Tiger / RockSample / Tag or your own POMDP",
-        description=__doc__,
+        help="benchmark DESPOT on Tiger/RockSample/Tag or your POMDP",
+        description=(
+            "Run the IS-DESPOT solver on N full episodes (batched B at a time) of a classic "
+            "POMDP (Tiger, RockSample, Tag) or of your own (--problem FILE.py:NAME or "
+            "MODULE:NAME, a cidjax.despot.problems.Problem; see examples/custom_pomdp.py). "
+            "Give one search budget per move: --trials or --time-per-move. Prints the mean "
+            "total discounted return with its standard error, the time per move, trials per "
+            "move and scenario-steps per second; --json writes them with the settings and "
+            "every episode's return."
+        ),
+        examples=(
+            "cidjax pomdp-bench --problem rocksample-7-8 --episodes 100 --scenarios 500 "
+            "--time-per-move 0.1 --seed 0",
+            "# your own POMDP, with a fixed (deterministic) budget of 50 trials per move",
+            "cidjax pomdp-bench --problem examples/custom_pomdp.py:PROBLEM --episodes 100 "
+            "--trials 50 --depth 30 --seed 0",
+            "# Tag on one CPU, results to a file",
+            "cidjax pomdp-bench --problem tag --episodes 20 --trials 20 --cpus 1 --json tag.json",
+        ),
     )
     parser.add_argument(
         "--problem",
@@ -36,27 +55,68 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="PROBLEM",
         help=f"one of {', '.join(PROBLEMS)}, or FILE.py:NAME / MODULE:NAME (your own Problem)",
     )
-    parser.add_argument("--episodes", type=int, default=100, help="N full episodes")
-    parser.add_argument("--scenarios", type=int, default=500, help="K scenarios per search")
+    parser.add_argument(
+        "--episodes", type=int, default=100, metavar="N", help="number of full episodes, >= 1"
+    )
+    parser.add_argument(
+        "--scenarios",
+        type=int,
+        default=500,
+        metavar="K",
+        help="sampled scenarios per search, >= 1 (DESPOT: 500)",
+    )
     budget = parser.add_mutually_exclusive_group(required=True)
-    budget.add_argument("--trials", type=int, help="trials per move (deterministic budget)")
-    budget.add_argument("--time-per-move", type=float, help="wall-clock seconds per move")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--batch", type=int, default=1, help="episodes run together (vmap)")
-    parser.add_argument("--depth", type=int, default=90, help="search depth D (DESPOT: 90)")
-    parser.add_argument("--nodes", type=int, default=16384, help="belief-node capacity N")
-    parser.add_argument("--xi", type=float, default=0.95, help="gap constant (DESPOT: 0.95)")
+    budget.add_argument(
+        "--trials",
+        type=int,
+        metavar="T",
+        help="search trials per move, >= 1 (a deterministic budget)",
+    )
+    budget.add_argument(
+        "--time-per-move",
+        type=float,
+        metavar="SECONDS",
+        help="wall-clock search time per move, in seconds, > 0",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes")
+    parser.add_argument(
+        "--batch",
+        type=int,
+        default=1,
+        metavar="B",
+        help="episodes run together, >= 1; with B > 1 the times are per episode-move, "
+        "amortised over the batch",
+    )
+    parser.add_argument(
+        "--depth",
+        type=int,
+        default=90,
+        metavar="D",
+        help="search depth D, also the rollout length (DESPOT: 90)",
+    )
+    parser.add_argument(
+        "--nodes",
+        type=int,
+        default=16384,
+        metavar="N",
+        help="belief-node capacity of a search tree (raise it when a warning says it ran out)",
+    )
+    parser.add_argument(
+        "--xi", type=float, default=0.95, help="gap constant xi of DESPOT (DESPOT: 0.95)"
+    )
     parser.add_argument(
         "--pruning-constant",
         type=float,
         default=0.0,
-        help="lambda (DESPOT: 0; its Tag example: 0.01)",
+        metavar="LAMBDA",
+        help="pruning constant lambda, >= 0 (DESPOT: 0; its Tag example: 0.01)",
     )
     parser.add_argument(
         "--max-steps",
         type=int,
         default=None,
-        help="episode length limit (default: the problem's own; 90 for the built-in ones)",
+        metavar="N",
+        help="episode length limit in moves (default: the problem's own; 90 for the built-in ones)",
     )
     parser.add_argument(
         "--lockstep",
@@ -68,15 +128,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--rollout-levels",
         type=int,
         default=7,
+        metavar="N",
         help="rollout compaction widths (SearchParams.rollout_compaction_levels; results "
         "do not change; 7 made 20-trial Tag searches 1.4x faster than 4)",
     )
-    parser.add_argument("--json", help="write the results to this JSON file")
+    parser.add_argument(
+        "--json",
+        metavar="FILE.json",
+        help="write the settings, results and every episode's return to this file",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument(
         "--cpus",
         type=int,
         default=None,
+        metavar="N",
         help="run on this many CPUs (pins the process before JAX starts; XLA:CPU then "
         "splits its operations over that many threads; default: all allowed CPUs)",
     )

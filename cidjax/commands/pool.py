@@ -5,29 +5,45 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from cidjax.commands import split_names, user_input
+from cidjax.commands import add_command, split_names, user_input
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "pool",
-        help="pool the episodes of several `cidjax evaluate` folders into one table",
+        help="merge several `evaluate` folders into one table",
         description=(
-            "Pool evaluation folders of the same configuration (other seeds, other groups "
-            "of planners) into one table: summary.json (with each seed's own table under "
-            "per_seed), table.md (also per scenario), table.csv, tradeoff.png, scenarios.png "
-            "and pool.json in --out. Every pooled planner must have run the same (seed, "
-            "episode) pairs."
+            "Pool the episodes of several `cidjax evaluate` folders of the same "
+            "configuration (other seeds, other groups of planners; refused unless their "
+            "configurations agree) into one table. Writes into --out: summary.json (each "
+            "seed's own table under per_seed), table.md (also per scenario), table.csv, "
+            "tradeoff.png, scenarios.png and pool.json; prints the table. Every pooled "
+            "planner must have run the same (seed, episode) pairs."
+        ),
+        examples=(
+            "# after `cidjax evaluate --seed 0 --out results/adv-seed0` and the same with "
+            "--seed 1 --out results/adv-seed1",
+            "cidjax pool results/adv-seed0 results/adv-seed1 --out results/adv-pooled "
+            "--paired-with cid",
+            "cidjax pool results/adv-seed0 results/adv-seed1 --out results/adv-two "
+            "--planners cid,reactive",
         ),
     )
     parser.add_argument("runs", nargs="+", help="folders written by `cidjax evaluate --out`")
-    parser.add_argument("--out", required=True, help="folder for the pooled table")
-    parser.add_argument("--planners", help="comma-separated planners to pool (default: all)")
+    parser.add_argument(
+        "--out", required=True, metavar="DIR", help="folder to write the pooled table into"
+    )
+    parser.add_argument(
+        "--planners",
+        metavar="NAME,NAME",
+        help="comma-separated planners to pool (default: every planner of the runs)",
+    )
     parser.add_argument(
         "--paired-with",
         metavar="PLANNER",
-        help="also compare PLANNER's travel time with each other planner's on the episodes "
-        "both finished successfully",
+        help="also compare PLANNER's travel time (e.g. cid) with each other planner's on the "
+        "episodes both finished successfully",
     )
     parser.set_defaults(func=run)
 

@@ -6,29 +6,55 @@ import argparse
 import sys
 from pathlib import Path
 
-from cidjax.commands import check_output_file, user_input
+from cidjax.commands import add_command, check_output_file, user_input
 from cidjax.errors import UserError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "replay",
-        help="run one episode of a `cidjax evaluate` folder again; GIF and per-step JSON",
+        help="re-run one episode of an `evaluate` folder; GIF, JSON",
         description=(
             "Simulate episode EPISODE of PLANNER from the evaluation folder RUN again, alone "
             "(an episode does not depend on the batch it ran in), check that it reproduces "
-            "the run's record, and animate it with the beliefs the planner was given. The "
-            "GIF goes to RUN/gifs/ unless --gif names a file; --json writes the per-step "
-            "record and beliefs. Exit code 1 if the replay differs from the run's record."
+            "the run's record, and animate it with the beliefs the planner was given. Prints "
+            "a one-line summary of the episode. The GIF goes to RUN/gifs/ unless --gif names "
+            "a file; --json writes the per-step record and beliefs. Exit code 1 if the "
+            "replay differs from the run's record."
+        ),
+        examples=(
+            "# after `cidjax evaluate --suite adversarial --episodes 100 --seed 0 "
+            "--out results/adversarial`",
+            "cidjax replay results/adversarial --planner cid --episode 5 --gif ep5.gif "
+            "--json ep5.json",
+            "# after the default `cidjax evaluate`: check an episode, no animation",
+            "cidjax replay results/evaluate --planner reactive --episode 0 --no-gif",
         ),
     )
     parser.add_argument("run", help="folder written by `cidjax evaluate --out`")
-    parser.add_argument("--planner", required=True, help="planner of the episode")
-    parser.add_argument("--episode", type=int, required=True, help="episode index in the run")
-    parser.add_argument("--gif", metavar="FILE.gif", help="where to write the animation")
+    parser.add_argument(
+        "--planner", required=True, help="planner of the episode, as named in the run (e.g. cid)"
+    )
+    parser.add_argument(
+        "--episode",
+        type=int,
+        required=True,
+        help="episode index in the run, 0 .. (the run's episodes - 1)",
+    )
+    parser.add_argument(
+        "--gif",
+        metavar="FILE.gif",
+        help="where to write the animation (default: "
+        "RUN/gifs/<planner>_<scenario>_ep<episode>_<outcome>.gif)",
+    )
     parser.add_argument("--no-gif", action="store_true", help="skip the animation")
-    parser.add_argument("--json", metavar="FILE.json", help="write the per-step record")
-    parser.add_argument("--stride", type=int, default=2, help="steps per GIF frame (>= 1)")
+    parser.add_argument(
+        "--json", metavar="FILE.json", help="write the per-step record and beliefs to this file"
+    )
+    parser.add_argument(
+        "--stride", type=int, default=2, metavar="N", help="simulation steps per GIF frame, >= 1"
+    )
     parser.add_argument(
         "--plugin",
         action="append",

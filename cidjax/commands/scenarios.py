@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import argparse
 
+from cidjax.commands import add_command
+
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "scenarios",
-        help="list the world's scenarios (configs/scenarios/)",
-        description="List the scenarios `cidjax simulate --scenario` accepts.",
+        help="list the scenarios and suites (configs/scenarios/)",
+        description=(
+            "List every scenario the world ships (configs/scenarios/), one line each: its "
+            "name, its kind ([fixed] one of the paper's scenarios 1-5, [mixture] a random "
+            "one of them per seed, [traffic] normal traffic) and what happens in it. The "
+            "names are what `cidjax simulate --scenario` and `cidjax evaluate --suite` "
+            "accept. Prints to stdout; writes no file."
+        ),
+        examples=("cidjax scenarios",),
     )
     parser.set_defaults(func=run)
 

@@ -4,30 +4,64 @@ from __future__ import annotations
 
 import argparse
 
-from cidjax.commands import check_output_file, user_input
+from cidjax.commands import add_command, check_output_file, user_input
 from cidjax.errors import UserError
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "simulate",
-        help="run one episode of a scenario with a lane-keeping ego; summary, JSON, GIF",
+        help="one episode with a lane-keeping ego; summary, JSON, GIF",
         description=(
-            "Run one episode of SCENARIO (see `cidjax scenarios`), fully determined by "
-            "(scenario, seed), with the built-in ego policy (LANE_KEEP, TTC speed rule). "
-            "Prints a one-line summary; optionally writes the per-step record as JSON and "
-            "renders an animated GIF and/or a Fig.-1-like strip."
+            "Run one episode of a scenario (see `cidjax scenarios`) with the built-in ego "
+            "policy (keep the lane, speed from a time-to-collision rule; no planner); the "
+            "episode is fully determined by (scenario, seed). Prints a one-line summary "
+            "(outcome, travel time); --json, --render and --strip write the per-step "
+            "record, an animated GIF and a strip of frames like the paper's Fig. 1 to the "
+            "files they name (their folder must exist)."
+        ),
+        examples=(
+            "cidjax simulate --scenario scenario-1 --seed 0 --render out.gif --json out.json",
+            "# the first 30 s (120 steps of 0.25 s) of a random adversarial episode, as a strip",
+            "cidjax simulate --scenario adversarial --seed 7 --steps 120 --strip adv7.png",
         ),
     )
-    parser.add_argument("--scenario", default="scenario-1", help="scenario name")
-    parser.add_argument("--seed", type=int, default=0, help="episode seed (>= 0)")
     parser.add_argument(
-        "--steps", type=int, default=None, help="steps of 0.25 s (default: to the time limit)"
+        "--scenario", default="scenario-1", help="scenario name, see `cidjax scenarios`"
     )
-    parser.add_argument("--json", default=None, metavar="FILE", help="write the record as JSON")
-    parser.add_argument("--render", default=None, metavar="FILE.gif", help="write an animation")
-    parser.add_argument("--strip", default=None, metavar="FILE.png", help="write a frame strip")
-    parser.add_argument("--config", default=None, help="world config YAML (default: shipped)")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="episode seed, >= 0; the same seed gives the same episode",
+    )
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        metavar="N",
+        help="steps to simulate, 1..100000; a step is the world's step_s, 0.25 s in the "
+        "shipped world (default: up to the time limit: 800 steps = 200 s in the shipped world)",
+    )
+    parser.add_argument(
+        "--json", default=None, metavar="FILE.json", help="write the per-step record as JSON"
+    )
+    parser.add_argument(
+        "--render", default=None, metavar="FILE.gif", help="write an animated GIF of the episode"
+    )
+    parser.add_argument(
+        "--strip",
+        default=None,
+        metavar="FILE.png",
+        help="write a strip of frames of the episode (.png, .pdf or .svg)",
+    )
+    parser.add_argument(
+        "--config",
+        default=None,
+        metavar="WORLD.yaml",
+        help="world config YAML (default: the shipped configs/world/default.yaml)",
+    )
     parser.set_defaults(func=run)
 
 

@@ -6,31 +6,52 @@ import argparse
 import json
 from pathlib import Path
 
-from cidjax.commands import check_output_dir
+from cidjax.commands import add_command, check_output_dir
 from cidjax.errors import UserError
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser(
+    parser = add_command(
+        subparsers,
         "train",
-        help="train an intent/style LSTM classifier from a YAML config (resumable)",
+        help="train the intent or style LSTM from a YAML config",
         description=(
-            "Train an LSTM classifier from a YAML config (configs/inference/*.yaml). Shows "
-            "progress and validation metrics per epoch, saves Orbax checkpoints, "
-            "metrics.json and classifier.npz in the workdir, and resumes an interrupted run."
+            "Train the LSTM classifier (intent or style) a YAML config describes "
+            "(configs/inference/intent.yaml, configs/inference/style.yaml). Its dataset is "
+            "simulated on first use and cached (--cache-dir). Shows progress and validation "
+            "metrics per epoch and prints the test metrics at the end; writes Orbax "
+            "checkpoints, metrics.json and classifier.npz into --workdir. Rerun the same "
+            "command to resume an interrupted run."
+        ),
+        examples=(
+            "# reproduces the shipped style LSTM, into runs/style",
+            "cidjax train configs/inference/style.yaml",
+            "cidjax train configs/inference/intent.yaml --workdir runs/intent-2",
+            "# retrain the shipped weights (docs/inference.md)",
+            "cidjax train configs/inference/style.yaml --export cidjax/inference/weights/style.npz",
         ),
     )
-    parser.add_argument("config", help="YAML training config, e.g. configs/inference/style.yaml")
+    parser.add_argument("config", help="training config YAML, e.g. configs/inference/style.yaml")
     parser.add_argument(
-        "--workdir", default=None, help="run directory (default: runs/<config name>)"
+        "--workdir",
+        default=None,
+        metavar="DIR",
+        help="run folder; must not hold a run of another config (default: runs/<config file "
+        "name without .yaml>, e.g. runs/style)",
     )
     parser.add_argument(
-        "--cache-dir", default=None, help="dataset cache (default: ~/.cache/cidjax/datasets)"
+        "--cache-dir",
+        default=None,
+        metavar="DIR",
+        help="folder of the cached datasets (default: $CIDJAX_CACHE_DIR/datasets, else "
+        "~/.cache/cidjax/datasets)",
     )
     parser.add_argument(
         "--export",
         default=None,
-        help="also copy the trained classifier.npz to this path (e.g. shipped weights)",
+        metavar="FILE.npz",
+        help="also copy the trained classifier.npz to this file, e.g. "
+        "cidjax/inference/weights/style.npz (the shipped weights)",
     )
     parser.set_defaults(func=run)
 
