@@ -59,7 +59,7 @@ CASES = {
     "planner-out-of-range": (["evaluate", "--config", "e.yaml"], {"e.yaml": "planners: [reactive]\nplanner_overrides: {reactive: {accel: -1.0}}\n"}, r"planner reactive: ReactiveConfig.accel must be finite and >= 0, got -1.0"),
     "planner-wrong-type": (["evaluate", "--config", "e.yaml"], {"e.yaml": "planners: [reactive]\nplanner_overrides: {reactive: {return_to_destination: 1}}\n"}, r"ReactiveConfig.return_to_destination must be true or false, got 1"),
     "planner-wrong-length": (["evaluate", "--config", "e.yaml"], {"e.yaml": "planners: [simmobility]\nplanner_overrides: {simmobility: {cf_accel: [1, 2]}}\n"}, r"SimMobilityConfig.cf_accel must be a list of 4 numbers \(alpha, beta, gamma, lambda\)"),
-    "planner-cid-out-of-range": (["evaluate", "--config", "e.yaml"], {"e.yaml": "planners: [cid]\nplanner_overrides: {cid: {discount: 2.0}}\n"}, r"planner cid: CIDConfig.discount must be in \(0, 1\], got 2.0"),
+    "planner-cid-out-of-range": (["evaluate", "--config", "e.yaml"], {"e.yaml": "planners: [cid]\nplanner_overrides: {cid: {discount: 2.0}}\n"}, r"planner cid: SearchParams.discount must be in \(0, 1\] or None, got 2.0"),
     # world YAML
     "world-unknown-key": (["simulate", "--config", "w.yaml"], {"w.yaml": WORLD + "gravity: 9.8\n"}, r"unknown key\(s\) \['gravity'\] in world; allowed:"),
     "world-wrong-type": (["simulate", "--config", "w.yaml"], {"w.yaml": WORLD.replace("max_vehicles: 12", "max_vehicles: many")}, r"world.max_vehicles must be an integer, got 'many'"),

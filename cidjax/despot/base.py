@@ -276,7 +276,9 @@ class SearchParams:
                 f"got {self.max_policy_sim_len!r}"
             )
         if self.discount is not None and not 0.0 < float(self.discount) <= 1.0:
-            raise ValueError(f"SearchParams.discount must be in (0, 1] or None: {self.discount}")
+            raise ValueError(
+                f"SearchParams.discount must be in (0, 1] or None, got {self.discount!r}"
+            )
         if float(self.pruning_constant) < 0.0:
             raise ValueError(
                 f"SearchParams.pruning_constant (lambda) must be >= 0, got {self.pruning_constant}"
