@@ -27,6 +27,9 @@ jax.monitoring.register_event_duration_secs_listener(
 )
 
 TRAIN = (Path(__file__).parents[1] / "configs" / "inference" / "style.yaml").read_text()
+SHIPPED_STYLE = Path(__file__).parents[1] / "cidjax" / "inference" / "weights" / "style.npz"
+CUT_WEIGHTS = SHIPPED_STYLE.read_bytes()[:2000]
+"""The shipped style weights cut short, as a killed copy or download leaves them."""
 WORLD = (Path(__file__).parents[1] / "configs" / "world" / "default.yaml").read_text()
 RUN = json.dumps({"suite": "adversarial", "planners": ["reactive"], "episodes": 2, "seed": 0})
 
@@ -91,6 +94,7 @@ CASES = {
     "report-tsf-max-train": (["classify-report", "--task", "style", "--tsf-max-train", "5"], {}, r"--tsf-max-train must be >= 10; got 5"),
     "report-config-of-other-task": (["classify-report", "--task", "intent", "--config", "t.yaml"], {"t.yaml": TRAIN}, r"--config t.yaml is a 'style' config, not 'intent'"),
     "report-missing-weights": (["classify-report", "--task", "style", "--weights", "none.npz"], {}, r"classifier checkpoint not found: none.npz \(train one with `cidjax train CONFIG`\)"),
+    "report-weights-truncated": (["classify-report", "--task", "style", "--weights", "w.npz"], {"w.npz": CUT_WEIGHTS}, r"w.npz is not a cidjax classifier file \(truncated or corrupted: File is not a zip file\)"),
     "report-weights-not-npz": (["classify-report", "--task", "style", "--weights", "w.npz"], {"w.npz": "not weights"}, r"w.npz is not a cidjax classifier file"),
     "report-workdir-without-weights": (["classify-report", "--task", "style", "--weights", "run"], {"run/metrics.json": "{}"}, r"classifier checkpoint not found: run/classifier.npz"),
     "report-json-suffix": (["classify-report", "--task", "style", "--json", "r.csv"], {}, r"--json must end in .json, got 'r.csv'"),
@@ -164,7 +168,10 @@ def test_bad_input_is_one_line_exit_2_nothing_written(case, workdir, capsys):
     argv, files, message = CASES[case]
     for name, text in files.items():
         (workdir / name).parent.mkdir(parents=True, exist_ok=True)
-        (workdir / name).write_text(text)
+        if isinstance(text, bytes):
+            (workdir / name).write_bytes(text)
+        else:
+            (workdir / name).write_text(text)
     before, compiles = _snapshot(workdir), len(COMPILES)
     assert cli.main(argv) == 2
     out, err = capsys.readouterr()

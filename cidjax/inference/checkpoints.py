@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import zipfile
 from pathlib import Path
 
 import flax.struct
@@ -131,11 +132,16 @@ def load_classifier(path: str | Path) -> Classifier:
             f"classifier checkpoint not found: {path} (train one with `cidjax train CONFIG`)"
         )
     try:
-        with np.load(path) as data:
+        with path.open("rb") as handle, np.load(handle) as data:
             arrays = {k: data[k] for k in data.files}
         meta = json.loads(str(arrays.pop("meta")))
         prior = arrays.pop("prior")
         model = make_model(ModelConfig(**meta["model"]), seed=0)
+    except (zipfile.BadZipFile, EOFError) as error:
+        raise UserError(
+            f"{path} is not a cidjax classifier file (truncated or corrupted: {error}); "
+            "export it again with `cidjax train CONFIG --export FILE.npz`"
+        ) from None
     except (KeyError, ValueError, TypeError, OSError) as error:
         raise UserError(f"{path} is not a cidjax classifier file: {error}") from None
     expected = _flat_pure(nnx.state(model))
