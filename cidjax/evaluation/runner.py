@@ -29,7 +29,7 @@ from cidjax.planning import make_agent, make_planner, planner_names
 from cidjax.world import loop as world_loop
 from cidjax.world import scenarios as world_scenarios
 from cidjax.world.config import WorldConfig, default_world_config, save_world_config
-from cidjax.world.loop import trim_record
+from cidjax.world.export import lane_changes, steps_run, trim_record
 from cidjax.world.types import EpisodeRecord, Outcome
 
 SUITES = ("adversarial", "normal", *(f"scenario-{i}" for i in range(1, 6)))
@@ -296,17 +296,13 @@ def run_episodes(
                 break
         timing["run_s"] += run_s
         latency_ms = 1000.0 * run_s / max(step, 1)
-        final = jax.device_get(states)
         frames = jax.tree.map(lambda *c: np.concatenate(c, axis=1), *chunks)
+        records = jax.device_get(jax.vmap(world_loop.episode_record)(initial, frames, states.world))
         labels = _scenario_labels(settings.suite, seeds)
         results = []
         for i, episode in enumerate(chunk_episodes):
-            record = jax.device_get(
-                world_loop.episode_record(
-                    _episode_of(initial, i), _episode_of(frames, i), _episode_of(final, i)
-                )
-            )
-            decisions = int(record.decisions)
+            record = _episode_of(records, i)
+            decisions = steps_run(record)
             outcome = int(record.outcome)
             result = EpisodeResult(
                 planner=name,
@@ -317,9 +313,9 @@ def run_episodes(
                 outcome=OUTCOME_NAMES.get(outcome, "timeout"),
                 collision=outcome == int(Outcome.COLLISION),
                 travel_time_s=float(record.travel_time_s),
-                sim_time_s=float(final.world.time_s[i]),
+                sim_time_s=float(record.time_s[-1]),
                 decisions=decisions,
-                lane_changes=int(record.lane_changes),
+                lane_changes=lane_changes(record),
                 mean_speed_mps=float(np.mean(record.speed[1 : max(decisions, 1) + 1, 0])),
                 batch_size=batch,
                 decision_latency_ms=latency_ms,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from typing import Any
@@ -24,16 +25,41 @@ def _unbatched(record: EpisodeRecord) -> EpisodeRecord:
     return record
 
 
+def steps_run(record: EpisodeRecord) -> int:
+    """Steps (decisions) the episode ran: row 0 and the row of every step that ran are
+    alive (unbatched host record)."""
+    return int(np.asarray(record.alive).sum()) - 1
+
+
+def lane_changes(record: EpisodeRecord) -> int:
+    """LEFT/RIGHT actions the road executed while the episode ran (unbatched host record)."""
+    steps = steps_run(record)
+    actions = np.asarray(record.ego_action)[:steps]
+    executed = np.asarray(record.action_executed)[:steps]
+    return int(np.sum((actions != Action.LANE_KEEP) & executed))
+
+
+def trim_record(record: EpisodeRecord) -> EpisodeRecord:
+    """An unbatched host record cut after its terminal row (the state the episode ended
+    in, marked not alive), for animations and exports."""
+    end = steps_run(record)
+    rows: dict[str, Any] = {
+        name: np.asarray(getattr(record, name))[: end + 1] for name in RECORD_ROWS
+    }
+    rows["alive"] = rows["alive"].copy()
+    rows["alive"][-1] = int(record.outcome) == int(Outcome.RUNNING)
+    info = jax.tree.map(lambda a: np.asarray(a)[: end + 1], record.info)
+    return dataclasses.replace(record, **rows, info=info)
+
+
 def episode_summary(record: EpisodeRecord, label: str = "episode") -> str:
     """One line: outcome, travel time, collisions, executed lane changes."""
     record = _unbatched(record)
     alive = np.asarray(record.alive)
-    steps = int(alive.sum()) - 1
+    steps = steps_run(record)
     outcome = Outcome(int(record.outcome))
     time = f"{float(record.travel_time_s):.2f} s" if outcome != Outcome.RUNNING else "-"
-    actions = np.asarray(record.ego_action)[:steps]
-    executed = np.asarray(record.action_executed)[:steps]
-    changes = int(np.sum((actions != Action.LANE_KEEP) & executed))
+    changes = lane_changes(record)
     exo_steps = int(np.sum(np.asarray(record.exo_collision) & alive))
     return (
         f"{label}: {outcome.name} | travel time {time} | steps {steps} | "

@@ -20,7 +20,6 @@ on its own key and the step index, not on the batch or the chunking).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from collections.abc import Callable
 from typing import Any
@@ -35,7 +34,7 @@ from cidjax.interface import LANE_KEEP_AGENT, AgentProtocol, EgoCommand, PolicyF
 from cidjax.types import Action
 from cidjax.world import env
 from cidjax.world.config import WorldConfig
-from cidjax.world.types import RECORD_ROWS, EpisodeRecord, Outcome, ScenarioParams, WorldState
+from cidjax.world.types import EpisodeRecord, ScenarioParams, WorldState
 
 AGENT_INIT_SALT = 0xA6E17
 """`fold_in(reset_key, AGENT_INIT_SALT)` is the key of the agent's `init`."""
@@ -57,14 +56,10 @@ class EpisodeState:
     Attributes:
       world: the world state.
       agent: the agent's state (frozen once the episode is over).
-      decisions: int32[] decisions made while the episode ran.
-      lane_changes: int32[] executed LEFT/RIGHT actions while the episode ran.
     """
 
     world: WorldState
     agent: Any
-    decisions: jax.Array
-    lane_changes: jax.Array
 
 
 @flax.struct.dataclass
@@ -106,8 +101,6 @@ def start_episode(
     return EpisodeState(
         world=world,
         agent=agent.init(world.road, jax.random.fold_in(key, AGENT_INIT_SALT)),
-        decisions=jnp.int32(0),
-        lane_changes=jnp.int32(0),
     )
 
 
@@ -128,12 +121,9 @@ def step_episode(
     )
     world, out = env.step(k_world, state.world, command, config)
     alive = out.alive
-    lane_change = (command.action != Action.LANE_KEEP) & out.action_executed
     new = EpisodeState(
         world=world,
         agent=jax.tree.map(lambda a, b: jnp.where(alive, a, b), agent_state, state.agent),
-        decisions=state.decisions + alive.astype(jnp.int32),
-        lane_changes=state.lane_changes + (alive & lane_change).astype(jnp.int32),
     )
     frame = Frame(
         time_s=world.time_s,
@@ -179,9 +169,9 @@ def _hold_after_end(values: jax.Array, alive: jax.Array) -> jax.Array:
     return jnp.where(mask, values, values[last_alive])
 
 
-def episode_record(initial: WorldState, frames: Frame, final: EpisodeState) -> EpisodeRecord:
+def episode_record(initial: WorldState, frames: Frame, final: WorldState) -> EpisodeRecord:
     """The `EpisodeRecord` of an episode from its reset state, its frames [T - 1] and its
-    final state (unbatched; T = steps + 1 rows, row 0 = the reset state)."""
+    final world state (unbatched; T = steps + 1 rows, row 0 = the reset state)."""
     alive = jnp.concatenate([jnp.ones(1, bool), frames.alive])
 
     def rows(first, name: str) -> jax.Array:
@@ -216,26 +206,10 @@ def episode_record(initial: WorldState, frames: Frame, final: EpisodeState) -> E
         action_executed=decided(True, "executed"),
         ego_collision=collision("ego_collision"),
         exo_collision=collision("exo_collision"),
-        outcome=final.world.outcome,
-        travel_time_s=final.world.travel_time_s,
-        decisions=final.decisions,
-        lane_changes=final.lane_changes,
+        outcome=final.outcome,
+        travel_time_s=final.travel_time_s,
         info=info,
     )
-
-
-def trim_record(record: EpisodeRecord) -> EpisodeRecord:
-    """An unbatched host record cut after its terminal row (the state the episode ended
-    in, marked not alive), for animations and exports."""
-    alive = np.asarray(record.alive)
-    end = int(alive.sum()) - 1  # row 0 and every step that ran are alive
-    rows: dict[str, Any] = {
-        name: np.asarray(getattr(record, name))[: end + 1] for name in RECORD_ROWS
-    }
-    rows["alive"] = rows["alive"].copy()
-    rows["alive"][-1] = int(record.outcome) == int(Outcome.RUNNING)
-    info = jax.tree.map(lambda a: np.asarray(a)[: end + 1], record.info)
-    return dataclasses.replace(record, **rows, info=info)
 
 
 def _episode(key, scenario, agent, config: WorldConfig, num_steps: int) -> EpisodeRecord:
@@ -243,7 +217,7 @@ def _episode(key, scenario, agent, config: WorldConfig, num_steps: int) -> Episo
     state = start_episode(k_reset, scenario, config, agent)
     final, frames = run_steps(jax.random.split(k_run, num_steps), state, config, agent)
     assert frames is not None  # run_steps records by default
-    return episode_record(state.world, frames, final)
+    return episode_record(state.world, frames, final.world)
 
 
 _rollout = jax.jit(_episode, static_argnames=("config", "num_steps"))

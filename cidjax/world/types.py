@@ -213,8 +213,6 @@ class EpisodeRecord:
     exo_collision: jax.Array  # bool[T]
     outcome: jax.Array  # int32[] Outcome
     travel_time_s: jax.Array  # f32[] s
-    decisions: jax.Array | None = None  # int32[] decisions made while the episode ran
-    lane_changes: jax.Array | None = None  # int32[] executed LEFT/RIGHT actions while it ran
     info: dict = flax.struct.field(default_factory=dict)
     """The agent's info at each row ([T, ...] arrays; e.g. `intent_probs f32[T, V, 3]` and
     `style_probs f32[T, V, 4]`, the beliefs `cidjax.planning.Agent` decided on at row t);
