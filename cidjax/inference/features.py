@@ -49,8 +49,10 @@ def step_features(
     """Per-step intent features from a pose sequence and its road context.
 
     Args:
-      x, y: `f32[P, ...]` longitudinal / lateral positions (m), oldest first.
-      left, right: `bool[P, ...]` a lane exists to the left / right at each pose.
+      x: `f32[P, ...]` longitudinal positions (m), oldest first.
+      y: `f32[P, ...]` lateral positions (m), oldest first.
+      left: `bool[P, ...]` a lane exists to the left at each pose.
+      right: `bool[P, ...]` a lane exists to the right at each pose.
       d_center: `f32[P, ...]` signed distance to the lane centre (m).
       lane_width: lane width (m), for the clip of `d_center` to `[-w/2, w/2]`.
 
@@ -87,7 +89,8 @@ def trajectory_features(road: road_lib.Road, x: jax.Array, y: jax.Array) -> jax.
 
     Args:
       road: the road context (unbatched).
-      x, y: `f32[P, ...]` positions (m), oldest first.
+      x: `f32[P, ...]` longitudinal positions (m), oldest first.
+      y: `f32[P, ...]` lateral positions (m), oldest first.
 
     Returns:
       `f32[..., P-1, 5]` intent features of poses 1..P-1.
@@ -130,7 +133,8 @@ def window_features(
 
     Args:
       road: road context.
-      history_x, history_y: `f32[5, V]` positions (m), oldest first, last row = now.
+      history_x: `f32[5, V]` longitudinal positions (m), oldest first, last row = now.
+      history_y: `f32[5, V]` lateral positions (m), likewise.
       history_valid: `bool[5, V]` pose present (default all True).
 
     Returns:

@@ -61,7 +61,8 @@ def online_step(
     Args:
       classifiers: intent and style classifiers.
       filter_state: style filter state `[V, 4]`.
-      history_x, history_y: `f32[5, V]` positions (m), oldest first, last row = now.
+      history_x: `f32[5, V]` longitudinal positions (m), oldest first, last row = now.
+      history_y: `f32[5, V]` lateral positions (m), likewise.
       history_valid: `bool[5, V]`.
       road: the road context.
 

@@ -735,7 +735,10 @@ def render_strip(
       path: `.png`, `.pdf` or `.svg`; written to a temp file then renamed.
       times_s: episode times (s) to show, nearest step each; default `num_frames` steps
         evenly spaced from the start to the terminal state.
-      annotations, window_m, width_px, legend: as in `render_gif`.
+      annotations: as in `render_gif`.
+      window_m: as in `render_gif`.
+      width_px: as in `render_gif`.
+      legend: as in `render_gif`.
 
     Returns the steps drawn, top row first.
     """
