@@ -83,6 +83,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "# a planner of your own next to a built-in one",
             "cidjax evaluate --plugin examples/custom_planner.py --planners "
             "cautious-follower,reactive --suite scenario-2 --episodes 4 --no-gifs",
+            "# in highway-env (extra highway): CID, optimistic, lane keeping, IDM/MOBIL",
+            "cidjax evaluate --world highway-env --scenario highway --traffic erratic "
+            "--episodes 20 --out results/highway-env",
         ),
     )
     parser.add_argument(
@@ -128,8 +131,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--world",
-        metavar="WORLD.yaml",
-        help="world config the episodes run in (default: the shipped configs/world/default.yaml)",
+        metavar="WORLD.yaml|highway-env",
+        help="world config the episodes run in (default: the shipped "
+        "configs/world/default.yaml), or highway-env: run in highway-env's highway-v0 or "
+        "merge-v0 (extra highway; see --scenario, --traffic and docs/highway-env.md)",
+    )
+    parser.add_argument(
+        "--scenario",
+        help="with --world highway-env: highway (highway-v0, 3 lanes, 20 vehicles) or merge "
+        "(merge-v0) (default: highway)",
+    )
+    parser.add_argument(
+        "--traffic",
+        help="with --world highway-env: erratic (30 %% erratic drivers of cidjax's styles), "
+        "normal (cidjax's normal style only) or highway-env (its own IDM vehicles) "
+        "(default: erratic)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="with --world highway-env: seconds per episode, > 0 (default: the scenario's, "
+        "20 for highway, 40 for merge)",
     )
     parser.add_argument(
         "--plugin",
@@ -201,6 +224,51 @@ def check_planners(settings: EvalSettings) -> None:
             raise UserError(f"planner {name}: {error}") from error
 
 
+HIGHWAY_ENV = "highway-env"
+"""`--world` value of the highway-env world (`cidjax.external.highway_env`)."""
+
+
+def highway_settings_from_args(args: argparse.Namespace, config: dict[str, Any]):
+    """`HighwaySettings` of `--world highway-env`: the config's episodes, seed and planner
+    overrides, overridden by the flags; the egos are `--planners` or the highway-env
+    default (cid, optimistic, idm-mobil, lane-keep); --out defaults to
+    results/highway-env/<scenario>-<traffic>."""
+    from cidjax.external.highway_env.evaluate import DEFAULT_EGOS, HighwaySettings
+
+    scenario = args.scenario or "highway"
+    traffic = args.traffic or "erratic"
+    overrides = config.get("planner_overrides", {}) or {}
+    return HighwaySettings(
+        scenario=scenario,
+        traffic=traffic,
+        planners=tuple(split_names(args.planners)) if args.planners else DEFAULT_EGOS,
+        episodes=args.episodes if args.episodes is not None else config.get("episodes", 10),
+        seed=args.seed if args.seed is not None else config.get("seed", 0),
+        out_dir=args.out or f"results/highway-env/{scenario}-{traffic}",
+        duration_s=args.duration,
+        planner_overrides=tuple(
+            (name, tuple(sorted(kv.items()))) for name, kv in sorted(overrides.items())
+        ),
+    )
+
+
+def run_highway_env(args: argparse.Namespace, config: dict[str, Any]) -> int:
+    """`cidjax evaluate --world highway-env`."""
+    try:
+        from cidjax.external.highway_env.evaluate import evaluate as evaluate_highway
+    except ImportError as error:
+        raise UserError(
+            f"--world highway-env needs the highway extra: pip install 'cidjax[highway]' ({error})"
+        ) from None
+    settings = highway_settings_from_args(args, config)
+    check_output_dir("--out", settings.out_dir)
+    summary = evaluate_highway(settings, show_progress=not args.quiet)
+    print(summary["table_markdown"])
+    names = ", ".join(Path(path).name for path in summary["paths"].values())
+    print(f"results in {settings.out_dir}/ ({names})")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.report import report_markdown
     from cidjax.evaluation.runner import evaluate
@@ -208,6 +276,11 @@ def run(args: argparse.Namespace) -> int:
 
     config = load_eval_config(args.config)
     import_plugins([*config.get("plugins", []), *args.plugin])
+    if args.world == HIGHWAY_ENV:
+        return run_highway_env(args, config)
+    for flag in ("scenario", "traffic", "duration"):
+        if getattr(args, flag, None) is not None:
+            raise UserError(f"--{flag} is a setting of --world {HIGHWAY_ENV}; got no such --world")
     with user_input():
         settings = settings_from_args(args, config)
         world_config = world_from_args(args, config)

@@ -29,7 +29,6 @@ Needs the `rl` extra: `pip install "cidjax[rl]"`.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 
 import jax
@@ -44,98 +43,30 @@ except ImportError as error:  # pragma: no cover - exercised only without the ex
     ) from error
 
 from cidjax import road as rd
-from cidjax.interface import (
-    EgoCommand,
-    Observation,
-    PolicyFn,
-    SpeedMode,
-    nearest_vehicle_indices,
-)
+from cidjax.interface import EgoCommand, Observation, PolicyFn, SpeedMode
 from cidjax.types import Action
 from cidjax.world import env as world_env
 from cidjax.world import scenarios
 from cidjax.world.config import WorldConfig, default_world_config
+from cidjax.world.features import (
+    DEFAULT_REWARDS,
+    EGO_FEATURES,
+    EXO_FEATURES,
+    LANE_THRESHOLD,
+    DrivingRewards,
+    observation_features,
+    step_reward,
+)
 from cidjax.world.types import Outcome, WorldState
 
-EGO_FEATURES = (
-    "speed / speed_limit",
-    "distance to lane centre / lane_width",
-    "lane / num_lanes",
-    "destination lane - lane",
-    "(goal_x - x) / road length",
-    "left lane exists",
-    "right lane exists",
-    "target lane - lane (a lane change under way)",
-    "lateral speed (m/s)",
-)
-"""The ego's part of the observation, in order."""
-EXO_FEATURES = (
-    "dx / 50 m",
-    "dy / lane_width",
-    "(speed - ego speed) / speed_limit",
-    "heading (rad)",
-    "acceleration / 3 m/s^2",
-    "valid",
-)
-"""Each exo-vehicle slot of the observation, in order (nearest first)."""
-LANE_THRESHOLD = 1.0 / 3.0
-"""|action[0]| above this commands a lane change (left if positive)."""
-
-
-@dataclasses.dataclass(frozen=True)
-class DrivingRewards:
-    """Reward terms of `DrivingEnv` (per 0.25 s step unless said otherwise).
-
-    Attributes:
-        progress: times the ego's advance in x over `speed_limit * step_s` (1 per step
-            at the speed limit).
-        lane_change: for each lane-change command the road allowed (usually negative).
-        collision, success, missed_destination, timeout: once, on the step that ends
-            the episode with that outcome.
-    """
-
-    progress: float = 1.0
-    lane_change: float = -0.1
-    collision: float = -100.0
-    success: float = 20.0
-    missed_destination: float = -20.0
-    timeout: float = 0.0
-
-
-def observation_features(obs: Observation, max_exo: int) -> jax.Array:
-    """f32[len(EGO_FEATURES) + max_exo * len(EXO_FEATURES)]: what the ego sees (the world's
-    `Observation`, unbatched) as `DrivingEnv`'s observation vector."""
-    road = obs.road
-    x, y, v = obs.x[0], obs.y[0], obs.speed[0]
-    lane = rd.lane_index(road, y)
-    ego = jnp.stack(
-        [
-            v / road.speed_limit,
-            rd.distance_to_lane_center(road, y) / road.lane_width,
-            lane / road.num_lanes,
-            (road.dest_lane - lane).astype(jnp.float32),
-            (road.goal_x - x) / road.length,
-            rd.left_lane_exists(road, x, y).astype(jnp.float32),
-            rd.right_lane_exists(road, x, y).astype(jnp.float32),
-            (obs.ego_target_lane - lane).astype(jnp.float32),
-            obs.ego_lateral_speed,
-        ]
-    ).astype(jnp.float32)
-    i = nearest_vehicle_indices(obs, max_exo + 1)[1:]
-    valid = obs.valid[i]
-    exo = jnp.stack(
-        [
-            (obs.x[i] - x) / 50.0,
-            (obs.y[i] - y) / road.lane_width,
-            (obs.speed[i] - v) / road.speed_limit,
-            obs.heading[i],
-            obs.accel[i] / 3.0,
-            jnp.ones_like(obs.x[i]),
-        ],
-        axis=-1,
-    )
-    exo = jnp.where(valid[:, None], exo, 0.0).astype(jnp.float32)
-    return jnp.concatenate([ego, exo.reshape(-1)])
+__all__ = [
+    "EGO_FEATURES",
+    "EXO_FEATURES",
+    "LANE_THRESHOLD",
+    "DrivingEnv",
+    "DrivingRewards",
+    "observation_features",
+]
 
 
 class DrivingEnv(Env):
@@ -159,7 +90,7 @@ class DrivingEnv(Env):
         num_scenarios: int = 64,
         seed: int = 0,
         config: WorldConfig | None = None,
-        rewards: DrivingRewards = DrivingRewards(),
+        rewards: DrivingRewards = DEFAULT_REWARDS,
         max_exo: int = 6,
         speed_control: bool = False,
     ):
@@ -248,21 +179,9 @@ class DrivingEnv(Env):
         key, k_next = jax.random.split(state.info["rng"])
         command = self.command(jnp.asarray(action, jnp.float32), world.road)
         new, out = world_env.step(key, world, command, self.config)
-        r = self.rewards
-        progress = new.x[0] - world.x[0]
-        lane_change = out.action_executed & (command.action != Action.LANE_KEEP)
-        ended = out.alive & out.done
-        outcomes = (Outcome.COLLISION, Outcome.SUCCESS, Outcome.MISSED_DESTINATION, Outcome.TIMEOUT)
-        terminal = jnp.select(
-            [new.outcome == o for o in outcomes],
-            [r.collision, r.success, r.missed_destination, r.timeout],
-            0.0,
+        reward, progress, lane_change, ended = step_reward(
+            self.rewards, world, new, out, command, self.config.step_s
         )
-        reward = (
-            r.progress * progress / (world.road.speed_limit * self.config.step_s)
-            + r.lane_change * lane_change
-            + jnp.where(ended, terminal, 0.0)
-        ).astype(jnp.float32)
         metrics = {  # wrappers add their own metrics (Brax's evaluator: `reward`); keep them
             **state.metrics,
             "progress_m": progress.astype(jnp.float32),
