@@ -33,13 +33,13 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import warnings
 from collections.abc import Mapping
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from highway_env.envs.merge_env import MergeEnv
 
 from cidjax.errors import UserError
 from cidjax.external.highway_env import road as he_road
@@ -100,8 +100,9 @@ SCENARIOS: dict[str, Scenario] = {
     "merge": Scenario(
         name="merge",
         env_id="merge-v0",
-        # merge-v0's road and traffic; neighbours across connected lane pieces (what
-        # merge-v1 turns on), or vehicles at the b->c boundary do not see each other.
+        # merge-v0's road and traffic (`ContinuousMergeEnv`); neighbours across connected
+        # lane pieces (what merge-v1 turns on), or vehicles at the b->c boundary do not
+        # see each other.
         env_config={"neighbour_vehicles_connected_lanes": True},
         duration_s=40.0,
         goal_x_m=370.0,
@@ -166,12 +167,23 @@ def make_env(scenario: Scenario, render_mode: str | None = None, **config: Any):
         "policy_frequency": SIMULATION_FREQUENCY,
     }
     check_vehicle_type(full.get("other_vehicles_type"))
-    with warnings.catch_warnings():
-        # merge-v0 warns that merge-v1 exists; the connected-lane setting above is v1's.
-        warnings.filterwarnings("ignore", message=".*is out of date.*")
-        return gymnasium.make(
-            scenario.env_id, config=full, render_mode=render_mode, disable_env_checker=True
+    if scenario.env_id == "merge-v0":
+        return gymnasium.wrappers.OrderEnforcing(
+            ContinuousMergeEnv(config=full, render_mode=render_mode)
         )
+    return gymnasium.make(
+        scenario.env_id, config=full, render_mode=render_mode, disable_env_checker=True
+    )
+
+
+class ContinuousMergeEnv(MergeEnv):
+    """merge-v0 (`highway_env.envs.merge_env.MergeEnv`) for a continuous-action ego: its
+    reward's lane-change term tests `action in [0, 2]`, which only a discrete action
+    can answer, so that term is 0 here (the reward is not used by cidjax)."""
+
+    def _rewards(self, action) -> dict[str, float]:
+        del action
+        return super()._rewards(None)
 
 
 def check_vehicle_type(path: str | None) -> None:
