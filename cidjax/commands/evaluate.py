@@ -138,7 +138,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--scenario",
-        help="with --world highway-env: highway (highway-v0, 3 lanes, 20 vehicles) or merge "
+        help="with --world highway-env: highway (highway-v0, 3 lanes, 15 vehicles) or merge "
         "(merge-v0) (default: highway)",
     )
     parser.add_argument(

@@ -148,22 +148,35 @@ def test_lane_keeping_episode_is_the_same_for_the_same_seed(world):
     assert first["decisions"] == 12 and first["scenario"] == "highway/erratic"
 
 
-def test_cid_drives_in_highway_env_reproducibly(world):
+def _agent_episodes_repeat(world, planner: str, **overrides) -> dict:
     settings = HighwaySettings(
-        planners=("cid",),
-        num_vehicles=5,
-        planner_overrides=(("cid", (("num_scenarios", 8), ("num_trials", 2))),),
+        planners=(planner,),
+        num_vehicles=world.num_vehicles,
+        planner_overrides=((planner, tuple(sorted(overrides.items()))),),
     )
-    agent = make_ego("cid", settings)
+    agent = make_ego(planner, settings)
     act = jax.jit(agent.act)
     world.duration_s = 2.0
-    first = run_episode(world, "cid", agent, act, seed=0, episode=3)
-    again = run_episode(world, "cid", agent, act, seed=0, episode=3)
-    assert first["decisions"] == 8 and first["outcome"] in ("success", "collision")
+    first = run_episode(world, planner, agent, act, seed=0, episode=3)
+    again = run_episode(world, planner, agent, act, seed=0, episode=3)
     drop = ("decision_latency_ms",)
     assert {k: v for k, v in first.items() if k not in drop} == {
         k: v for k, v in again.items() if k not in drop
     }
+    return first
+
+
+def test_an_agent_drives_in_highway_env_reproducibly(world):
+    # The whole agent (pose history, classifiers, Bayes filter) with a rule planner.
+    first = _agent_episodes_repeat(world, "reactive")
+    assert first["decisions"] == 8 and first["outcome"] in ("success", "collision")
+
+
+@pytest.mark.slow
+def test_cid_drives_in_highway_env_reproducibly(world):
+    # ~80 s of CPU, most of it the planner's compile: outside the default run.
+    first = _agent_episodes_repeat(world, "cid", num_scenarios=8, num_trials=2)
+    assert first["decisions"] == 8 and first["outcome"] in ("success", "collision")
 
 
 def test_evaluate_writes_the_tables_and_resumes(tmp_path):

@@ -92,7 +92,7 @@ SCENARIOS: dict[str, Scenario] = {
     "highway": Scenario(
         name="highway",
         env_id="highway-v0",
-        env_config={"lanes_count": 3, "vehicles_count": 20, "duration": 20},
+        env_config={"lanes_count": 3, "vehicles_count": 15, "duration": 20},
         duration_s=20.0,
         goal_distance_m=5000.0,
         success_at_time_limit=True,
