@@ -23,7 +23,7 @@ from cidjax.cid import model as cid_model
 from cidjax.cid.planners import despot_model
 from cidjax.despot import search_init
 from cidjax.inference import bayes_filter as bf
-from cidjax.inference.ngsim import FEET, FRAME_SECONDS, REQUIRED_COLUMNS, load_ngsim
+from cidjax.inference.ngsim import FEET, FRAME_SECONDS, NGSIM_COLUMNS, load_ngsim
 from cidjax.io import atomic_write_json
 from cidjax.planning import make_planner, validate_inputs
 from cidjax.types import NUM_ACTIONS, STEP_SECONDS, Action, Intent
@@ -392,7 +392,7 @@ def test_ngsim_loader_returns_the_written_trajectories(tmp_path_factory, tracks)
     path = tmp_path_factory.mktemp("ngsim") / "tracks.csv"
     written = {}
     with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(REQUIRED_COLUMNS))
+        writer = csv.DictWriter(fh, fieldnames=list(NGSIM_COLUMNS))
         writer.writeheader()
         for vid, t in enumerate(tracks, start=1):
             n = t["frames"]
@@ -401,7 +401,7 @@ def test_ngsim_loader_returns_the_written_trajectories(tmp_path_factory, tracks)
             lx = lane_centre_ft[t["lane"]] + np.asarray(t["dx"][:n])
             written[vid] = (frames, lx, ly, t["lane"])
             for f, x, y in zip(frames, lx, ly, strict=True):
-                row = dict.fromkeys(REQUIRED_COLUMNS, 0)
+                row = dict.fromkeys(NGSIM_COLUMNS, 0)
                 row.update(
                     Vehicle_ID=vid,
                     Frame_ID=int(f),
