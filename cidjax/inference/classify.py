@@ -70,8 +70,10 @@ class TrajectoryBeliefs:
                     "final_style": STYLE_NAMES[int(final.argmax())],
                     **{f"p_{n}": float(p) for n, p in zip(STYLE_NAMES, final, strict=True)},
                     "keep_windows": int(keep.sum()),
-                    "keep_called_keep": float(
-                        np.mean(intent_pred[mine][keep] == Intent.LANE_KEEP) if keep.any() else None
+                    "keep_called_keep": (
+                        float(np.mean(intent_pred[mine][keep] == Intent.LANE_KEEP))
+                        if keep.any()
+                        else None
                     ),
                 }
             )
