@@ -361,7 +361,7 @@ def record_gif(
     world = HighwayEnvWorld(scenario, traffic, render_mode="rgb_array", duration_s=duration_s)
     agent = make_ego(planner, settings)
     act = jax.jit(agent.act) if agent is not None else None
-    frames: list[np.ndarray] = []
+    frames: list[Any] = []
 
     def grab(w: HighwayEnvWorld) -> None:
         frame = w.render()

@@ -32,6 +32,7 @@ into a steering angle through the kinematic bicycle model highway-env integrates
 from __future__ import annotations
 
 import functools
+from typing import Any
 
 import numpy as np
 from highway_env.vehicle.behavior import IDMVehicle
@@ -182,6 +183,7 @@ class LatErraticVehicle(NormalVehicle):
     gap check (some aborted), IDM speed."""
 
     STYLE = Style.LATERALLY_ERRATIC
+    target_lane_index: Any
 
     def __init__(self, road, position, *args, **kwargs):
         super().__init__(road, position, *args, **kwargs)
