@@ -146,20 +146,31 @@ def check_same_configuration(
 
 def read_episode_records(path: Path | str) -> dict[tuple[str, int], dict[str, Any]]:
     """The records of an `episodes.jsonl`, keyed by `(planner, episode)`. A cut last line
-    (an interrupted write) is skipped; any other line that is not JSON is an error."""
+    (an interrupted write: not JSON and no newline after it) is skipped; any other line
+    that is not a JSON episode record is a `UserError` naming the line."""
     path = Path(path)
     records: dict[tuple[str, int], dict[str, Any]] = {}
-    lines = path.read_text().splitlines()
+    text = path.read_text()
+    lines = text.splitlines()
     for number, line in enumerate(lines, start=1):
         if not line.strip():
             continue
         try:
             record = json.loads(line)
         except json.JSONDecodeError:
-            if number == len(lines):
+            if number == len(lines) and not text.endswith("\n"):
                 continue  # a line cut by an interruption: that episode is simply rerun
-            raise UserError(f"{path}:{number} is not valid JSON") from None
-        records[(record["planner"], int(record["episode"]))] = record
+            raise UserError(
+                f"{path}:{number} is not valid JSON; delete that line (its episode is rerun) "
+                "or use another --out"
+            ) from None
+        try:
+            records[(record["planner"], int(record["episode"]))] = record
+        except (TypeError, KeyError, ValueError):
+            raise UserError(
+                f"{path}:{number} is not an episode record (no planner and episode); delete "
+                "that line (its episode is rerun) or use another --out"
+            ) from None
     return records
 
 

@@ -36,7 +36,8 @@ class TrainCheckpoints:
 
     def __init__(self, directory: str | Path, keep: int = 2):
         options = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True)
-        self._manager = ocp.CheckpointManager(Path(directory).absolute(), options=options)
+        self.directory = Path(directory).absolute()
+        self._manager = ocp.CheckpointManager(self.directory, options=options)
 
     def save(self, epoch: int, state) -> None:
         leaves = jax.tree.leaves(state)
@@ -54,7 +55,14 @@ class TrainCheckpoints:
             "leaves": [jax.ShapeDtypeStruct(np.shape(x), np.asarray(x).dtype) for x in leaves],
             "epoch": jax.ShapeDtypeStruct((), np.int64),
         }
-        item = self._manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        try:
+            item = self._manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        except Exception as error:  # Orbax / TensorStore raise many kinds on a bad file
+            raise UserError(
+                f"checkpoint {self.directory / str(step)} cannot be read (truncated or "
+                f"corrupted: {type(error).__name__}: {str(error)[:200]}); delete that folder "
+                "to resume from the previous checkpoint, or use a fresh --workdir"
+            ) from None
         state = jax.tree.unflatten(treedef, [jnp.asarray(x) for x in item["leaves"]])
         return state, int(item["epoch"])
 

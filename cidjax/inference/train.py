@@ -6,8 +6,8 @@
 3. runs `config.epochs` epochs; one epoch is ONE jitted call (a `lax.scan` over
    shuffled mini-batches; the order is `fold_in(seed, epoch)`, so an epoch gives the same
    numbers whether or not the run was interrupted before it);
-4. after each epoch: validation metrics, an Orbax checkpoint `{state, epoch}`
-   (`workdir/checkpoints`, CheckpointManager) and `workdir/metrics.json` (atomic);
+4. after each epoch: validation metrics, `workdir/metrics.json` (atomic), then an Orbax
+   checkpoint `{state, epoch}` (`workdir/checkpoints`, CheckpointManager);
 5. at the end: test metrics and `workdir/classifier.npz` (weights + normalisation +
    Laplace prior of the training-set predictions; what `load_classifier` reads).
 
@@ -212,9 +212,12 @@ def train_and_evaluate(
             "seconds": time.perf_counter() - t0,
         }
         history.append(row)
-        manager.save(epoch, state)
+        # metrics.json first, then the checkpoint: a run killed between the two resumes
+        # from the previous checkpoint, reruns this epoch and rewrites the same row (a
+        # checkpoint without its row would leave the row out of the final metrics).
         record["epochs"] = history
         _write_json(metrics_path, record)
+        manager.save(epoch, state)
         bar.set_postfix(
             loss=f"{row['train_loss']:.3f}",
             val_acc=f"{row['val_accuracy']:.3f}",
