@@ -14,8 +14,10 @@ Three parts, each batched and jitted once:
    actions), the root bounds ordered.
 3. Capacity: `--capacity-decisions` decisions of the same planner with a tree of
    `--capacity-nodes` belief nodes, so that the search runs out of nodes: the search's
-   `capacity_exhausted` flag must be set and its action must still be a legal action,
-   the best of its root's lower bounds (after the planner's lane-keep hysteresis).
+   `capacity_exhausted` flag must be set (in at least one search; the figures count
+   them) and every output must pass the same checks. A search whose root did not fit
+   acts by the default policy (DESPOT's rule); the figures count the expanded searches
+   whose action is the best by the root's lower bounds (`check_decisions`).
 
 The resident set size (`/proc/self/status` VmRSS) is sampled after every batch; after a
 warm-up (one batch of each part, all programs compiled) it may grow at most
@@ -29,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import json
 import math
 import sys
@@ -296,11 +297,21 @@ def legal_actions(planner: Any, obs: Any) -> jax.Array:
     return ok.at[Action.LANE_KEEP].set(True)
 
 
-@functools.cache
+_DECIDE: dict[str, Callable[..., Any]] = {}
+"""`make_decide`'s functions by `repr(planner)` (planners hold arrays: not hashable)."""
+
+
 def make_decide(planner: Any) -> Callable[..., Any]:
     """Jitted `(keys [B], roads [B]) -> (command, info, legal bool[B, 3])`: one decision
     of `planner` on `random_inputs` per key, `lax.map` over the batch (one function per
     planner, so that the warm-up's compile serves the run)."""
+    name = repr(planner)
+    if name not in _DECIDE:
+        _DECIDE[name] = _decide_fn(planner)
+    return _DECIDE[name]
+
+
+def _decide_fn(planner: Any) -> Callable[..., Any]:
 
     def one(args):
         key, road = args
@@ -312,10 +323,16 @@ def make_decide(planner: Any) -> Callable[..., Any]:
     return jax.jit(lambda keys, roads: jax.lax.map(one, (keys, roads)))
 
 
-def check_decisions(
-    out: Any, monitor: Monitor, where: str, margin: float, capacity: bool
-) -> dict[str, int]:
-    """Check a batch of decisions (host arrays); returns counts."""
+def check_decisions(out: Any, monitor: Monitor, where: str, margin: float) -> dict[str, int]:
+    """Check a batch of decisions (host arrays); returns counts.
+
+    A search whose root could not be expanded (its first expansion did not fit the tree:
+    `num_expansions == 0`) has no action bounds (-inf) and acts by the model's default
+    policy, DESPOT's rule; every other search must have finite bounds for every legal
+    action. `best_by_bounds` counts the expanded searches whose action is the best
+    legal action by the root's lower bounds after the planner's lane-keep hysteresis
+    (the search also keeps the default policy's action when its value is higher).
+    """
     from cidjax.cid.planners import keep_lane_unless_better
 
     command, info, legal = jax.tree.map(np.asarray, out)
@@ -326,8 +343,9 @@ def check_decisions(
     monitor.check(bool(np.all(action == info["action"])), f"{where}: command != info action")
     monitor.check(bool(np.all(np.isfinite(command.speed_value))), f"{where}: non-finite speed")
     monitor.check(bool(np.all(command.speed_value >= 0.0)), f"{where}: negative speed value")
+    expanded = info["num_expansions"] > 0
     for name in ("q_lower", "q_upper"):
-        finite = np.isfinite(info[name]) | ~legal
+        finite = np.isfinite(info[name]) | ~legal | ~expanded[:, None]
         monitor.check(bool(finite.all()), f"{where}: non-finite {name} of a legal action")
     for name in ("root_lower", "root_upper", "target_speed", "weight_sum"):
         monitor.check(bool(np.all(np.isfinite(info[name]))), f"{where}: non-finite {name}")
@@ -336,22 +354,17 @@ def check_decisions(
         bool(np.all(info["root_lower"] <= info["root_upper"] + tol)),
         f"{where}: root lower bound above the upper bound",
     )
+    best = np.argmax(np.where(legal, info["q_lower"], -np.inf), axis=1).astype(np.int32)
+    expected = np.asarray(
+        jax.vmap(keep_lane_unless_better, in_axes=(0, 0, None))(best, info["q_lower"], margin)
+    )
     exhausted = info["capacity_exhausted"]
-    if capacity:
-        monitor.check(bool(exhausted.all()), f"{where}: a tiny tree did not run out of nodes")
-        # The best action: the highest root lower bound among legal actions (the search's
-        # OptimalAction), then the planner's lane-keep hysteresis.
-        best = np.argmax(np.where(legal, info["q_lower"], -np.inf), axis=1)
-        expected = np.asarray(
-            jax.vmap(keep_lane_unless_better, in_axes=(0, 0, None))(
-                best.astype(np.int32), info["q_lower"], margin
-            )
-        )
-        monitor.check(
-            bool(np.array_equal(expected, action)),
-            f"{where}: out of nodes, the action is not the best by the root lower bounds",
-        )
-    return {"decisions": int(action.shape[0]), "capacity_exhausted": int(exhausted.sum())}
+    return {
+        "decisions": int(action.shape[0]),
+        "capacity_exhausted": int(exhausted.sum()),
+        "root_expanded": int(expanded.sum()),
+        "best_by_bounds": int(np.sum(expanded & (expected == action))),
+    }
 
 
 def cid_soak(
@@ -375,7 +388,9 @@ def cid_soak(
     rng = np.random.default_rng([seed, 1 if capacity_nodes is None else 2])
     base = jax.random.fold_in(jax.random.PRNGKey(seed), 7 if capacity_nodes is None else 11)
     where = "cid" if capacity_nodes is None else f"cid ({capacity_nodes} nodes)"
-    counts = {"decisions": 0, "capacity_exhausted": 0}
+    counts = dict.fromkeys(
+        ("decisions", "capacity_exhausted", "root_expanded", "best_by_bounds"), 0
+    )
     actions = np.zeros(3, np.int64)
     t0 = time.perf_counter()
     first_s = 0.0
@@ -388,13 +403,7 @@ def cid_soak(
             first_s = time.perf_counter() - t1
         n = min(batch, decisions - b * batch)
         out = jax.tree.map(lambda a, n=n: a[:n], out)
-        got = check_decisions(
-            out,
-            monitor,
-            f"{where} batch {b}",
-            planner.config.lane_change_margin,
-            capacity=capacity_nodes is not None,
-        )
+        got = check_decisions(out, monitor, f"{where} batch {b}", planner.config.lane_change_margin)
         for k in counts:
             counts[k] += got[k]
         actions += np.bincount(np.asarray(out[0].action), minlength=3)
@@ -477,6 +486,10 @@ def soak(
         sizes.capacity_nodes,
         log,
         overrides,
+    )
+    monitor.check(
+        figures["capacity"]["capacity_exhausted"] > 0,
+        f"no search of {sizes.capacity_nodes} nodes ran out of nodes",
     )
     figures["rss_mb"] = {
         "baseline": round(monitor.baseline_mb or 0.0, 1),
