@@ -83,9 +83,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "# a planner of your own next to a built-in one",
             "cidjax evaluate --plugin examples/custom_planner.py --planners "
             "cautious-follower,reactive --suite scenario-2 --episodes 4 --no-gifs",
-            "# in highway-env (extra highway): CID, optimistic, lane keeping, IDM/MOBIL",
-            "cidjax evaluate --world highway-env --scenario highway --traffic erratic "
-            "--episodes 20 --out results/highway-env",
         ),
     )
     parser.add_argument(
@@ -134,7 +131,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="WORLD.yaml|highway-env",
         help="world config the episodes run in (default: the shipped "
         "configs/world/default.yaml), or highway-env: run in highway-env's highway-v0 or "
-        "merge-v0 (extra highway; see --scenario, --traffic and docs/highway-env.md)",
+        "merge-v0 (extra highway), e.g. `--world highway-env --scenario merge --episodes 40`: "
+        "CID, optimistic, lane keeping and highway-env's IDM/MOBIL ego by default; see "
+        "--scenario, --traffic and docs/highway-env.md",
     )
     parser.add_argument(
         "--scenario",
