@@ -146,7 +146,7 @@ def run_episode(
             command, state, _ = act(jax.random.fold_in(key, step), state, obs)
             jax.block_until_ready(command)
             decide_s += time.perf_counter() - t0
-        target_before = world.target_lane if agent is not None else world.ego.lane_index
+        target_before = world.target_lane if agent is not None else world.ego.target_lane_index
         speeds.append(float(world.ego.speed))
         report = world.step(command, obs)
         steps += 1
