@@ -45,6 +45,9 @@ ENV_EGOS = {
 }
 """Egos beside the cidjax planners: highway-env's IDM/MOBIL vehicle and the lane keeper."""
 
+EGO_RENDER_COLOR = (0, 255, 255)
+"""The ego's colour in `record_gif` (cyan, as cidjax's renderer; red once crashed)."""
+
 DEFAULT_EGOS = ("cid", "optimistic", "idm-mobil", "lane-keep")
 """The egos of `--world highway-env` when `--planners` is not given."""
 
@@ -364,6 +367,7 @@ def record_gif(
     frames: list[Any] = []
 
     def grab(w: HighwayEnvWorld) -> None:
+        w.ego.color = None if w.ego.crashed else EGO_RENDER_COLOR
         frame = w.render()
         if frame is not None:
             frames.append(frame)

@@ -79,10 +79,23 @@ class NormalVehicle(IDMVehicle):
     """cidjax's NORMAL style: IDM + MOBIL with the `normal` parameters of the world config."""
 
     STYLE = Style.NORMAL
+    RENDER_COLOR: tuple[int, int, int] = (138, 43, 226)
+    """highway-env's rendering colour (RGB): cidjax's renderer's style colours."""
 
     def __init__(self, road, position, *args, **kwargs):
         super().__init__(road, position, *args, **kwargs)
         self._sample_style(getattr(road, "np_random", None))
+
+    @property
+    def color(self):
+        """What highway-env's renderer draws this vehicle in (None when crashed: red)."""
+        if getattr(self, "crashed", False):
+            return None
+        return getattr(self, "_color", None) or self.RENDER_COLOR
+
+    @color.setter
+    def color(self, value) -> None:
+        self._color = value
 
     def randomize_behavior(self) -> None:
         """Draw this vehicle's parameters from the config ranges (the road's `np_random`)."""
@@ -106,6 +119,7 @@ class LonErraticVehicle(NormalVehicle):
     """cidjax's LONGITUDINALLY_ERRATIC style: in-lane hard braking, boosts, speed jumps."""
 
     STYLE = Style.LONGITUDINALLY_ERRATIC
+    RENDER_COLOR = (255, 212, 0)
     LON_ERRATIC = True
 
     def __init__(self, road, position, *args, **kwargs):
@@ -183,6 +197,7 @@ class LatErraticVehicle(NormalVehicle):
     gap check (some aborted), IDM speed."""
 
     STYLE = Style.LATERALLY_ERRATIC
+    RENDER_COLOR = (255, 255, 255)
     target_lane_index: Any
 
     def __init__(self, road, position, *args, **kwargs):
@@ -265,6 +280,7 @@ class BothErraticVehicle(LatErraticVehicle, LonErraticVehicle):
     """cidjax's BOTH_ERRATIC style: the longitudinal and the lateral erratic behaviour."""
 
     STYLE = Style.BOTH_ERRATIC
+    RENDER_COLOR = (255, 140, 0)
 
 
 STYLE_CLASSES: dict[str, type[IDMVehicle]] = {
