@@ -76,6 +76,9 @@ def main() -> int:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--batch-size", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--planners", default=None, help="comma-separated planners (default: all seven)"
+    )
     args = parser.parse_args()
 
     from cidjax.cli import main as cidjax_main
@@ -92,6 +95,7 @@ def main() -> int:
                 "evaluate", "--suite", suite, "--episodes", str(args.episodes),
                 "--batch-size", str(args.batch_size), "--seed", str(args.seed),
                 "--no-gifs", "--quiet", "--out", str(out),
+                *(["--planners", args.planners] if args.planners else []),
             ]
         )  # fmt: skip
         if status:

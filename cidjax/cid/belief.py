@@ -57,9 +57,16 @@ def erratic_beliefs(style_probs: jax.Array) -> tuple[jax.Array, jax.Array]:
     return lon, lat
 
 
-def make_params(config: CIDConfig, inputs: PlannerInputs, style_probs: jax.Array) -> CIDParams:
-    """The per-decision `CIDParams` from the observation, the style belief f32[V, 4] and
-    the per-style values of `config.predictor` (`StyleParams`)."""
+def make_params(
+    config: CIDConfig,
+    inputs: PlannerInputs,
+    style_probs: jax.Array,
+    use_importance: bool | jax.Array | None = None,
+) -> CIDParams:
+    """The per-decision `CIDParams` from the observation, the style belief f32[V, 4],
+    the per-style values of `config.predictor` (`StyleParams`) and whether the search
+    uses importance sampling (default `config.use_importance`; a traced bool[] lets
+    IS-DESPOT and plain DESPOT share a program)."""
     obs = inputs.obs
     lon, lat = erratic_beliefs(style_probs)
     valid = jnp.asarray(obs.valid, bool)
@@ -72,6 +79,9 @@ def make_params(config: CIDConfig, inputs: PlannerInputs, style_probs: jax.Array
         lat_erratic=jnp.where(valid, lat, 0.0).at[0].set(0.0),
         desired_speed=jnp.minimum(obs.speed, obs.road.speed_limit).at[0].set(obs.road.speed_limit),
         style=StyleParams.of(config),
+        use_importance=jnp.asarray(
+            config.use_importance if use_importance is None else use_importance, bool
+        ),
     )
 
 
@@ -128,7 +138,7 @@ def sample_scenarios(
     params: CIDParams,
     intent_probs: jax.Array,
     style_probs: jax.Array,
-    use_importance: bool,
+    use_importance: bool | jax.Array,
 ) -> tuple[CIDState, jax.Array]:
     """K = `config.search.num_scenarios` root scenarios (a `CIDState` with leading axis K) and
     their weights f32[K]: p/q of each scenario's styles divided by K (their sum is 1 in
@@ -137,7 +147,7 @@ def sample_scenarios(
     k_intent, k_style = jax.random.split(key)
     log_pi = jnp.log(jnp.maximum(intent_probs, 1e-30))
     intent = jax.random.categorical(k_intent, log_pi, axis=-1, shape=(k, intent_probs.shape[0]))
-    q = style_proposal(config, style_probs) if use_importance else style_probs
+    q = jnp.where(use_importance, style_proposal(config, style_probs), style_probs)
     style = jax.random.categorical(
         k_style, jnp.log(jnp.maximum(q, 1e-30)), axis=-1, shape=(k, style_probs.shape[0])
     )

@@ -78,6 +78,9 @@ class CIDParams:
         ego; an exo-vehicle's speed at the root (capped by the limit) -- a driver keeps
         the speed it chose when the road ahead is free (velocity keeping).
       style: `StyleParams`, the per-style d_safe and pose noise.
+      use_importance: bool[], the search's tree edges draw from the importance proposal
+        (IS-DESPOT) or from the model (plain DESPOT): traced, so that both share one
+        compiled program.
     """
 
     road: road_lib.Road
@@ -88,6 +91,7 @@ class CIDParams:
     lat_erratic: jax.Array
     desired_speed: jax.Array
     style: StyleParams
+    use_importance: jax.Array
 
 
 @struct.dataclass
@@ -430,13 +434,14 @@ def step(
     key: jax.Array,
     state: CIDState,
     action: jax.Array,
-    use_proposal: bool = False,
+    use_proposal: bool | jax.Array = False,
     noise: bool = True,
 ) -> ModelStep:
     """One 0.25 s transition of the CID POMDP for ego `action` (unbatched, pure).
 
-    With `use_proposal` the exo noise is drawn from the importance proposal q
-    (`noise_shift`) and `weight_ratio` = p/q; otherwise from the model (ratio 1). With
+    With `use_proposal` (a Python bool or a traced bool[]) the exo noise is drawn from the
+    importance proposal q (`noise_shift`) and `weight_ratio` = p/q; otherwise from the
+    model (ratio exactly 1, the same draw as with the proposal's shift at 0). With
     `noise=False` the step is the noise-free mean prediction (max-likelihood planner).
     A collision or reaching `goal_x` ends the episode; arriving in another lane than the
     destination adds `arrival_lane_value`. A terminal state stays put with reward 0.
@@ -449,10 +454,12 @@ def step(
     exo = params.valid.at[0].set(False) & noise
     sigma_x = params.style.sigma_lon[state.style]
     sigma_y = params.style.sigma_lat[state.style]
-    if use_proposal:
-        mu_x, mu_y = noise_shift(config, params, state_a)
-    else:
+    if use_proposal is False:
         mu_x = mu_y = jnp.zeros_like(x)
+    else:
+        shift_x, shift_y = noise_shift(config, params, state_a)
+        mu_x = jnp.where(use_proposal, shift_x, 0.0)
+        mu_y = jnp.where(use_proposal, shift_y, 0.0)
     kx, ky = jax.random.split(key)
     eps_x = mu_x + sigma_x * jax.random.normal(kx, x.shape)
     eps_y = mu_y + sigma_y * jax.random.normal(ky, y.shape)
@@ -624,7 +631,7 @@ def rollout_value(
     key: jax.Array,
     state: CIDState,
     steps_left: jax.Array,
-    use_proposal: bool = False,
+    use_proposal: bool | jax.Array = False,
     noise: bool = True,
 ) -> tuple[jax.Array, jax.Array]:
     """Discounted return of the default policy for `steps_left` steps (f32[]) and the

@@ -19,6 +19,7 @@ import dataclasses
 import functools
 from typing import Any
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 
@@ -29,22 +30,28 @@ from cidjax.planning import PlannerInputs, check_input_shapes, register_planner
 from cidjax.road import lane_index
 from cidjax.types import NUM_ACTIONS, NUM_STYLES, Action, Style
 
+DEFAULT_CONFIG = CIDConfig()
 BELIEF_MODES = ("inferred", "pessimistic", "optimistic")
 """Where a CID planner's style belief comes from."""
 
 
-def planner_beliefs(mode: str, inputs: PlannerInputs) -> tuple[jax.Array, jax.Array]:
+def planner_beliefs(mode: str | jax.Array, inputs: PlannerInputs) -> tuple[jax.Array, jax.Array]:
     """(intent_probs f32[V, 3], style_probs f32[V, 4]) a planner plans with.
 
+    `mode`: a name of `BELIEF_MODES` or its index (int32[], may be traced).
     "inferred": the inputs' beliefs; "pessimistic"/"optimistic": the inferred intents and
     every vehicle BOTH_ERRATIC / NORMAL.
     """
+    mode = BELIEF_MODES.index(mode) if isinstance(mode, str) else mode
     v = inputs.style_probs.shape[0]
-    if mode == "inferred":
-        return inputs.intent_probs, inputs.style_probs
-    style = Style.BOTH_ERRATIC if mode == "pessimistic" else Style.NORMAL
-    fixed = jnp.broadcast_to(jax.nn.one_hot(style, NUM_STYLES), (v, NUM_STYLES))
-    return inputs.intent_probs, fixed
+    fixed = jnp.stack(
+        [
+            inputs.style_probs,
+            jnp.broadcast_to(jax.nn.one_hot(Style.BOTH_ERRATIC, NUM_STYLES), (v, NUM_STYLES)),
+            jnp.broadcast_to(jax.nn.one_hot(Style.NORMAL, NUM_STYLES), (v, NUM_STYLES)),
+        ]
+    )
+    return inputs.intent_probs, fixed[mode]
 
 
 def _as_despot(out: cid_model.ModelStep):
@@ -66,7 +73,7 @@ def despot_model(config: CIDConfig):
         return _as_despot(cid_model.step(config, params, key, state, action))
 
     def proposal_step(params, state, action, key):
-        out = cid_model.step(config, params, key, state, action, use_proposal=True)
+        out = cid_model.step(config, params, key, state, action, params.use_importance)
         return _as_despot(out), out.weight_ratio
 
     def default_policy(params, state, obs, key):
@@ -81,7 +88,7 @@ def despot_model(config: CIDConfig):
         default_policy=default_policy,
         leaf_value=functools.partial(cid_model.leaf_value, config),
         legal_actions=functools.partial(cid_model.legal_actions, config),
-        proposal_step=proposal_step if config.use_importance else None,
+        proposal_step=proposal_step,
         name="cid",
     )
 
@@ -117,9 +124,15 @@ def _command(config, params, root, action) -> tuple[Any, jax.Array]:
     return command, v1[0]
 
 
-@dataclasses.dataclass(frozen=True)
+@flax.struct.dataclass
 class CIDPlanner:
     """(IS-)DESPOT on the CID model; `belief` picks inferred / pessimistic / optimistic.
+
+    A pytree: `config` and `batch_axis` are static, `belief` (int32[], an index of
+    `BELIEF_MODES`) and `use_importance` (bool[]) are traced, so `cid`, `cid-despot`,
+    `pessimistic` and `optimistic` with the same settings share one compiled program.
+    Build it with `CIDPlanner.create`; `config.use_importance` of a planner is always
+    True (the program holds the proposal path; the traced flag chooses it).
 
     `info`: action, q_lower/q_upper f32[3] (root action bounds), root_lower, root_upper,
     num_trials, num_nodes, num_expansions, max_depth_reached, capacity_exhausted,
@@ -128,17 +141,47 @@ class CIDPlanner:
     the searches then run in lockstep (`SearchParams.batch_axis`; same decisions).
     """
 
-    config: CIDConfig = CIDConfig()
-    belief: str = "inferred"
-    batch_axis: str | None = None
+    belief: jax.Array
+    use_importance: jax.Array
+    config: CIDConfig = flax.struct.field(pytree_node=False, default=DEFAULT_CONFIG)
+    batch_axis: str | None = flax.struct.field(pytree_node=False, default=None)
 
-    def __post_init__(self) -> None:
-        if self.belief not in BELIEF_MODES:
-            raise ValueError(
-                f"CIDPlanner.belief must be one of {BELIEF_MODES}, got {self.belief!r}"
-            )
-        if not isinstance(self.config, CIDConfig):
-            raise ValueError(f"CIDPlanner.config must be a CIDConfig, got {self.config!r}")
+    @classmethod
+    def create(
+        cls,
+        config: CIDConfig | None = None,
+        belief: str = "inferred",
+        batch_axis: str | None = None,
+    ) -> CIDPlanner:
+        """A planner with `config` (its `use_importance` becomes the traced flag) and the
+        belief mode `belief`, one of `BELIEF_MODES`."""
+        if belief not in BELIEF_MODES:
+            raise ValueError(f"CIDPlanner belief must be one of {BELIEF_MODES}, got {belief!r}")
+        config = CIDConfig() if config is None else config
+        if not isinstance(config, CIDConfig):
+            raise ValueError(f"CIDPlanner.config must be a CIDConfig, got {config!r}")
+        return cls(
+            belief=jnp.int32(BELIEF_MODES.index(belief)),
+            use_importance=jnp.bool_(config.use_importance),
+            config=dataclasses.replace(config, use_importance=True),
+            batch_axis=batch_axis,
+        )
+
+    @property
+    def belief_mode(self) -> str:
+        """The belief mode's name (host side; not under a trace)."""
+        return BELIEF_MODES[int(self.belief)]
+
+    def __repr__(self) -> str:
+        """The settings as a user gave them (a run's fingerprint holds this)."""
+        try:
+            belief, use_importance = repr(self.belief_mode), bool(self.use_importance)
+        except (TypeError, jax.errors.ConcretizationTypeError):  # under a trace
+            belief, use_importance = repr(self.belief), repr(self.use_importance)
+        return (
+            f"CIDPlanner(belief={belief}, use_importance={use_importance}, "
+            f"config={self.config!r}, batch_axis={self.batch_axis!r})"
+        )
 
     def init(self, road) -> tuple:
         """Stateless: beliefs come in with the inputs every step."""
@@ -153,10 +196,10 @@ class CIDPlanner:
         config = self.config
         inputs = belief_lib.nearest_vehicles(inputs, config.max_exo_vehicles)
         intent_probs, style_probs = planner_beliefs(self.belief, inputs)
-        params = belief_lib.make_params(config, inputs, style_probs)
+        params = belief_lib.make_params(config, inputs, style_probs, self.use_importance)
         k_belief, k_search = jax.random.split(key)
         states, weights = belief_lib.sample_scenarios(
-            k_belief, config, inputs, params, intent_probs, style_probs, config.use_importance
+            k_belief, config, inputs, params, intent_probs, style_probs, self.use_importance
         )
         sp = dataclasses.replace(config.search, batch_axis=self.batch_axis)
         out = search(k_search, despot_model(config), sp, params, states, weights)
@@ -248,22 +291,22 @@ def _config(name: str, overrides: dict[str, Any], **fixed: Any) -> CIDConfig:
 
 def make_cid(**overrides: Any) -> CIDPlanner:
     """`cid`: IS-DESPOT with the inferred beliefs (settings: `CIDConfig` fields)."""
-    return CIDPlanner(config=_config("cid", overrides), belief="inferred")
+    return CIDPlanner.create(_config("cid", overrides), "inferred")
 
 
 def make_cid_despot(**overrides: Any) -> CIDPlanner:
     """`cid-despot`: CID without importance sampling (plain DESPOT)."""
-    return CIDPlanner(config=_config("cid", overrides, use_importance=False), belief="inferred")
+    return CIDPlanner.create(_config("cid", overrides, use_importance=False), "inferred")
 
 
 def make_pessimistic(**overrides: Any) -> CIDPlanner:
     """`pessimistic`: CID believing every exo-vehicle BOTH_ERRATIC."""
-    return CIDPlanner(config=_config("pessimistic", overrides), belief="pessimistic")
+    return CIDPlanner.create(_config("pessimistic", overrides), "pessimistic")
 
 
 def make_optimistic(**overrides: Any) -> CIDPlanner:
     """`optimistic`: CID believing every exo-vehicle NORMAL."""
-    return CIDPlanner(config=_config("optimistic", overrides), belief="optimistic")
+    return CIDPlanner.create(_config("optimistic", overrides), "optimistic")
 
 
 def make_max_likelihood(**overrides: Any) -> MaxLikelihoodPlanner:

@@ -55,12 +55,15 @@ class AgentState:
     planner: PlannerState
 
 
-@flax.struct.dataclass
+@dataclasses.dataclass(frozen=True)
 class Agent:
     """Online inference plus a planner (a pytree: the weights traced, the rest static).
 
     Attributes:
-      planner: a `Planner` (static).
+      planner: a `Planner`. A planner that is itself a pytree (e.g. `CIDPlanner`, whose
+        belief mode and importance flag are arrays) is part of the agent's pytree, so
+        its leaves are traced and planners differing only in them share a compiled
+        program; any other planner is static.
       classifiers: the intent and style classifiers (`cidjax.inference.Classifiers`).
       num_vehicles: V, the fixed number of vehicle slots of the observations (static).
 
@@ -68,9 +71,9 @@ class Agent:
     `style_probs f32[V, 4]` (row 0, the ego, and absent vehicles hold priors).
     """
 
-    planner: Planner = flax.struct.field(pytree_node=False)
+    planner: Planner
     classifiers: Classifiers
-    num_vehicles: int = flax.struct.field(pytree_node=False, default=12)
+    num_vehicles: int = 12
 
     def init(self, road: Road, key: jax.Array | None = None) -> AgentState:
         """The state before the first observation of an episode on `road` (`key` unused:
@@ -145,6 +148,37 @@ class Agent:
                 f"observations of V={self.num_vehicles} vehicle slots (pad absent vehicles "
                 "with valid=False, or build the Agent with num_vehicles=V; vmap for a batch)"
             )
+
+
+def _planner_is_pytree(planner: Any) -> bool:
+    return not jax.tree_util.treedef_is_leaf(jax.tree.structure(planner))
+
+
+def _flatten_agent(agent: Agent):
+    key = jax.tree_util.GetAttrKey
+    if _planner_is_pytree(agent.planner):
+        children = ((key("planner"), agent.planner), (key("classifiers"), agent.classifiers))
+        return children, (None, agent.num_vehicles)
+    return ((key("classifiers"), agent.classifiers),), (agent.planner, agent.num_vehicles)
+
+
+def _unflatten_agent(aux, children) -> Agent:
+    static_planner, num_vehicles = aux
+    if static_planner is None:
+        planner, classifiers = children
+    else:
+        planner, (classifiers,) = static_planner, children
+    return Agent(planner=planner, classifiers=classifiers, num_vehicles=num_vehicles)
+
+
+def _flatten_agent_fast(agent: Agent):
+    children, aux = _flatten_agent(agent)
+    return [child for _, child in children], aux
+
+
+jax.tree_util.register_pytree_with_keys(
+    Agent, _flatten_agent, _unflatten_agent, _flatten_agent_fast
+)
 
 
 def make_agent(

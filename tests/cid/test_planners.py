@@ -79,16 +79,50 @@ def _situations():
 
 
 @pytest.fixture(scope="module")
-def decisions():
+def family_act():
+    """`act(planner, keys [S, 2], batch [S])`: one jitted program for every planner of the
+    CID family (the planner is a traced argument)."""
+
+    def one(planner, key, inputs):
+        return planner.act(key, (), inputs)
+
+    return jax.jit(jax.vmap(jax.vmap(one, in_axes=(None, 0, None)), in_axes=(None, 0, 0)))
+
+
+@pytest.fixture(scope="module")
+def decisions(family_act):
     """Every situation decided by CID with 2 keys each (one compiled call)."""
     situations = _situations()
     names = list(situations)
     batch = jax.tree.map(lambda *xs: jnp.stack(xs), *situations.values())
-    planner = planning.make_planner("cid", **SMALL)
-    act = jax.jit(jax.vmap(jax.vmap(planner.act, in_axes=(0, None, None)), in_axes=(0, None, 0)))
     keys = jax.random.split(jax.random.key(0), (len(names), 2))
-    command, _, info = act(keys, (), batch)
+    command, _, info = family_act(planning.make_planner("cid", **SMALL), keys, batch)
     return names, situations, command, info
+
+
+def test_cid_family_shares_one_compiled_program(decisions, family_act):
+    """cid-despot, pessimistic and optimistic run in CID's program (belief mode and
+    importance sampling are traced), each with its own semantics: optimistic on a scene
+    decides what CID decides on that scene with every belief set to NORMAL."""
+    names, situations, command, info = decisions
+    batch = jax.tree.map(lambda *xs: jnp.stack(xs), *situations.values())
+    keys = jax.random.split(jax.random.key(0), (len(names), 2))
+    runs = {
+        name: family_act(planning.make_planner(name, **SMALL), keys, batch)
+        for name in ("cid-despot", "pessimistic", "optimistic")
+    }
+    assert family_act._cache_size() == 1
+    optimistic = np.asarray(runs["optimistic"][0].action)
+    for i, name in enumerate(names):
+        if name + "_optimistic" in names:
+            j = names.index(name + "_optimistic")
+            np.testing.assert_array_equal(optimistic[i], np.asarray(command.action)[j], name)
+    # Without importance sampling every root scenario weighs 1/K; with it they do not.
+    np.testing.assert_allclose(runs["cid-despot"][2]["weight_sum"], 1.0, atol=1e-5)
+    assert np.abs(np.asarray(info["weight_sum"]) - 1.0).max() > 1e-3
+    # Believing everyone erratic never makes the ego faster than CID's belief does.
+    pessimistic_speed = np.asarray(runs["pessimistic"][2]["target_speed"])
+    assert np.all(pessimistic_speed <= np.asarray(info["target_speed"]) + 1e-3)
 
 
 def test_lockstep_batch_gives_the_same_decisions(decisions):
@@ -216,10 +250,10 @@ def test_registry_variants_and_bad_settings():
     names = planning.planner_names()
     for name in ("cid", "cid-despot", "pessimistic", "optimistic", "max-likelihood"):
         assert name in names
-    assert planning.make_planner("cid").config.use_importance
-    assert not planning.make_planner("cid-despot").config.use_importance
-    assert planning.make_planner("pessimistic").belief == "pessimistic"
-    assert planning.make_planner("optimistic").belief == "optimistic"
+    assert bool(planning.make_planner("cid").use_importance)
+    assert not bool(planning.make_planner("cid-despot").use_importance)
+    assert planning.make_planner("pessimistic").belief_mode == "pessimistic"
+    assert planning.make_planner("optimistic").belief_mode == "optimistic"
     with pytest.raises(ValueError, match="num_scenarios must be an int >= 1"):
         planning.make_planner("cid", num_scenarios=0)
     with pytest.raises(ValueError, match="unknown CID setting"):
@@ -227,7 +261,7 @@ def test_registry_variants_and_bad_settings():
     with pytest.raises(ValueError, match="unknown planner 'cdi'"):
         planning.make_planner("cdi")
     with pytest.raises(ValueError, match="belief must be one of"):
-        CIDPlanner(belief="paranoid")
+        CIDPlanner.create(belief="paranoid")
     config = with_settings(model_config(), {"num_scenarios": 7})
     assert planning.make_planner("cid", config=config).config.search.num_scenarios == 7
     nested = planning.make_planner("cid", search={"num_trials": 3}, ego_d_safe=9.0).config
