@@ -42,7 +42,7 @@ def planner_beliefs(mode: str | jax.Array, inputs: PlannerInputs) -> tuple[jax.A
     "inferred": the inputs' beliefs; "pessimistic"/"optimistic": the inferred intents and
     every vehicle BOTH_ERRATIC / NORMAL.
     """
-    mode = BELIEF_MODES.index(mode) if isinstance(mode, str) else mode
+    index = BELIEF_MODES.index(mode) if isinstance(mode, str) else mode
     v = inputs.style_probs.shape[0]
     fixed = jnp.stack(
         [
@@ -51,7 +51,7 @@ def planner_beliefs(mode: str | jax.Array, inputs: PlannerInputs) -> tuple[jax.A
             jnp.broadcast_to(jax.nn.one_hot(Style.NORMAL, NUM_STYLES), (v, NUM_STYLES)),
         ]
     )
-    return inputs.intent_probs, fixed[mode]
+    return inputs.intent_probs, fixed[index]
 
 
 def _as_despot(out: cid_model.ModelStep):
@@ -175,7 +175,7 @@ class CIDPlanner:
     def __repr__(self) -> str:
         """The settings as a user gave them (a run's fingerprint holds this)."""
         try:
-            belief, use_importance = repr(self.belief_mode), bool(self.use_importance)
+            belief, use_importance = repr(self.belief_mode), repr(bool(self.use_importance))
         except (TypeError, jax.errors.ConcretizationTypeError):  # under a trace
             belief, use_importance = repr(self.belief), repr(self.use_importance)
         return (
