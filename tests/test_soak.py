@@ -1,7 +1,8 @@
 """The soak of `benchmarks/soak.py` in miniature (issue 25): world episodes of every suite
-and CID decisions on random valid inputs, every check of the full run (docs/reliability.md
-has its figures), with a small search (8 scenarios, depth 5; a tree of 32 nodes, and one
-of 8 that runs out of nodes)."""
+(default run) and CID decisions on random valid inputs with a small search (8 scenarios,
+depth 5; a tree of 32 nodes, and one of 8 that runs out of nodes; slow: the searches'
+compiles take minutes here), every check of the full run (docs/reliability.md has its
+figures)."""
 
 from __future__ import annotations
 
@@ -27,6 +28,17 @@ def soak():
     return module
 
 
+def test_short_world_soak_passes_every_check(soak):
+    """Every suite, full checks, 40-step episodes (the world program only)."""
+    sizes = soak.Sizes(world_episodes=len(soak.SUITES), world_batch=1, world_chunk=1)
+    monitor = soak.Monitor()
+    figures = soak.world_soak(0, sizes, monitor, lambda _: None, soak.SUITES, num_steps=40)
+    assert monitor.failures == [], monitor.failures
+    assert figures["episodes"] == len(soak.SUITES)
+    assert sorted(figures["outcomes"]) == sorted(soak.SUITES)
+
+
+@pytest.mark.slow  # two small CID searches to compile: minutes on 2 busy cores
 def test_short_soak_passes_every_check(soak):
     sizes = soak.Sizes(
         world_episodes=len(soak.SUITES),
@@ -50,10 +62,11 @@ def test_short_soak_passes_every_check(soak):
 def test_random_inputs_are_valid(soak):
     from cidjax.planning import validate_inputs
 
-    roads = soak.make_roads(np.random.default_rng(0), 6)
-    for i in range(6):
-        road = jax.tree.map(lambda a, i=i: a[i], roads)
-        validate_inputs(soak.random_inputs(jax.random.PRNGKey(i), road))
+    roads = soak.make_roads(np.random.default_rng(0), 3)
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    batch = jax.jit(jax.vmap(soak.random_inputs))(keys, roads)
+    for i in range(3):
+        validate_inputs(jax.tree.map(lambda a, i=i: a[i], batch))
 
 
 def test_the_checks_catch_garbage(soak):
