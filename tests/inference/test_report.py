@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from cidjax.cli import main
 from cidjax.inference.report import _chains
@@ -40,7 +41,9 @@ def test_classify_report_cli(tiny_run, tiny_config_file, tiny_cache, tmp_path, c
     result = json.loads(out_json.read_text())
     assert set(result["table"]) == {"lstm", "rule_based", "tsf"}
     for rep in result["table"].values():
-        assert 0 <= rep["accuracy"] <= 1 and np.sum(rep["confusion"]) == rep["n"]
+        confusion = np.asarray(rep["confusion"])
+        assert np.sum(confusion) == rep["n"] > 0
+        assert rep["accuracy"] == pytest.approx(np.trace(confusion) / rep["n"])
     assert result["bayes_filter"][0]["n"] > 0
     for method in ("lstm", "rule_based", "tsf"):
         assert (root / "plots" / f"confusion_style_{method}.png").stat().st_size > 1000

@@ -15,13 +15,21 @@ def tiny(base, **changes):
     return dataclasses.replace(base, **changes)
 
 
-def test_run_writes_metrics_and_checkpoint(tiny_run):
+def test_run_writes_metrics_and_checkpoint(tiny_run, tiny_config, tiny_cache):
+    from cidjax.inference.datasets import load_dataset
+    from cidjax.inference.report import lstm_probs
+
     workdir, result = tiny_run
     assert [e["epoch"] for e in result["epochs"]] == [1, 2, 3]
     on_disk = json.loads((workdir / "metrics.json").read_text())
     assert on_disk["test"]["accuracy"] == result["test"]["accuracy"]
-    assert 0.0 <= result["test"]["accuracy"] <= 1.0
+    # The recorded test accuracy is the exported classifier's on the test split (whether
+    # training learns at all: tests/inference/test_claims.py).
     clf = load_classifier(workdir)
+    x, y = load_dataset(tiny_config.dataset, tiny_cache).test.task_arrays("style")
+    accuracy = float(np.mean(lstm_probs(clf, x).argmax(-1) == y))
+    assert result["test"]["accuracy"] == pytest.approx(accuracy, abs=1e-6)
+    assert result["test"]["n"] == len(y)
     assert clf.task == "style"
     probs = clf.probs(jnp.zeros((3, 4, 3)))
     np.testing.assert_allclose(probs.sum(-1), 1.0, rtol=1e-5)
