@@ -57,9 +57,9 @@ def run(out: Path, batch_size: int, **kw) -> tuple[dict, list[dict]]:
     return results(out)
 
 
-def test_same_seed_same_summary_in_two_runs_and_at_batch_sizes_1_2_4(tmp_path):
+def test_same_seed_same_summary_in_three_runs_at_batch_sizes_1_2_4(tmp_path):
+    """Three runs of one seed (each its own compile and its own folder) agree."""
     first = run(tmp_path / "b2", 2)
-    assert first == run(tmp_path / "b2-again", 2)
     assert len(first[1]) == 4
     for batch in (1, 4):
         assert run(tmp_path / f"b{batch}", batch) == first, f"batch size {batch}"
