@@ -16,8 +16,9 @@ import pytest
 import cidjax.world as world
 from cidjax import road as rd
 from cidjax import trajectory as tj
+from cidjax.interface import lane_keep_policy
 from cidjax.types import Action
-from cidjax.world import EgoCommand, Outcome, SpeedMode, env
+from cidjax.world import EgoCommand, Outcome, SpeedMode
 from cidjax.world import scenarios as sc
 
 EPISODES = 64
@@ -71,6 +72,11 @@ def _rates(config, policy, name):
     return {
         "collision": float(np.mean(outcome == Outcome.COLLISION)),
         "success": float(np.mean(outcome == Outcome.SUCCESS)),
+        # reached the goal, in the destination lane or not (the careful ego never changes
+        # lanes, so it misses the destination lane when it starts in another)
+        "reached": float(
+            np.mean((outcome == Outcome.SUCCESS) | (outcome == Outcome.MISSED_DESTINATION))
+        ),
         "travel_time": float(np.mean(np.asarray(rec.travel_time_s)[outcome == Outcome.SUCCESS]))
         if np.any(outcome == Outcome.SUCCESS)
         else float("nan"),
@@ -92,9 +98,11 @@ def _rates(config, policy, name):
     ],
 )
 def test_naive_egos_collide_and_careful_survives(config, name, naive_collides):
-    naive = [_rates(config, p, name) for p in (env.lane_keep_policy, overtaking)]
+    naive = [_rates(config, p, name) for p in (lane_keep_policy, overtaking)]
     safe = _rates(config, careful, name)
     print(name, "lane-keep", naive[0], "overtaking", naive[1], "careful", safe)
     if naive_collides:
         assert max(r["collision"] for r in naive) >= 0.05, naive
     assert safe["collision"] <= 0.02, safe
+    # Surviving by standing still does not count: the careful ego reaches the goal.
+    assert safe["reached"] >= 0.9, safe
