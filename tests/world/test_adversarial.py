@@ -72,11 +72,6 @@ def _rates(config, policy, name):
     return {
         "collision": float(np.mean(outcome == Outcome.COLLISION)),
         "success": float(np.mean(outcome == Outcome.SUCCESS)),
-        # reached the goal, in the destination lane or not (the careful ego never changes
-        # lanes, so it misses the destination lane when it starts in another)
-        "reached": float(
-            np.mean((outcome == Outcome.SUCCESS) | (outcome == Outcome.MISSED_DESTINATION))
-        ),
         "travel_time": float(np.mean(np.asarray(rec.travel_time_s)[outcome == Outcome.SUCCESS]))
         if np.any(outcome == Outcome.SUCCESS)
         else float("nan"),
@@ -104,5 +99,6 @@ def test_naive_egos_collide_and_careful_survives(config, name, naive_collides):
     if naive_collides:
         assert max(r["collision"] for r in naive) >= 0.05, naive
     assert safe["collision"] <= 0.02, safe
-    # Surviving by standing still does not count: the careful ego reaches the goal.
-    assert safe["reached"] >= 0.9, safe
+    # Surviving by standing still does not count: the careful ego reaches the goal in its
+    # destination lane (2026-12-18: 63 to 64 of 64 episodes in every suite).
+    assert safe["success"] >= 0.95, safe
