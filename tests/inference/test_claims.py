@@ -75,7 +75,11 @@ LEARN = {
 """A synthetic run small enough for the default test run that still learns."""
 
 
-@pytest.mark.parametrize("task", ["style", "intent"])
+@pytest.mark.parametrize(
+    "task",
+    # The intent run is slow only for the CI budget (each run costs a training compile).
+    ["style", pytest.param("intent", marks=pytest.mark.slow)],
+)
 def test_training_learns_above_chance_and_the_majority_class(tmp_path, task):
     from cidjax.inference.train import train_and_evaluate
 
