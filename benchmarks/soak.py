@@ -20,8 +20,9 @@ Three parts, each batched and jitted once:
    whose action is the best by the root's lower bounds (`check_decisions`).
 
 The resident set size (`/proc/self/status` VmRSS) is sampled after every batch; after a
-warm-up (one batch of each part, all programs compiled) it may grow at most
-`--max-rss-growth` (5 %). Exit status 1 when any check fails.
+warm-up (one full batch of each part, all programs compiled) it may grow at most
+`--max-rss-growth` (5 %) over the warm-up's highest sample. Exit status 1 when any
+check fails.
 
     nice -n 5 python benchmarks/soak.py --seed 0            # 10,000 episodes, 2,000 decisions
     python benchmarks/soak.py --quick                       # a minute or two
@@ -429,10 +430,12 @@ def warm_up(
     overrides: tuple[tuple[str, Any], ...] = (),
     num_steps: int | None = None,
 ) -> None:
-    """One batch of each part (compiles every program), then the RSS baseline."""
+    """One full batch of each part (compiles every program and reaches the working set
+    of a batch and its checks), then the RSS baseline."""
+    # A full world batch: the baseline must hold the working set of checking one.
     warm = dataclasses.replace(
         sizes,
-        world_episodes=1,
+        world_episodes=sizes.world_batch,
         cid_decisions=sizes.cid_batch,
         capacity_decisions=sizes.cid_batch,
     )
@@ -449,7 +452,9 @@ def warm_up(
         overrides,
     )
     monitor.failures += quiet.failures
-    monitor.baseline_mb = rss_mb()
+    # The warm-up's high-water mark: the heap keeps what a batch freed (glibc does not
+    # hand it back at once), so an RSS read between batches can be below the steady state.
+    monitor.baseline_mb = max([*quiet.samples, rss_mb()])
 
 
 def _mute(_: str) -> None:
@@ -496,6 +501,7 @@ def soak(
         "max_after_warm_up": round(max(monitor.samples), 1),
         "last": round(monitor.samples[-1], 1),
         "samples": len(monitor.samples),
+        "samples_mb": [round(x, 1) for x in monitor.samples],
         "growth": round(monitor.growth(), 4),
     }
     figures["wall_s"] = round(time.perf_counter() - t0, 1)
