@@ -46,6 +46,8 @@ nav:
       - CID planner: cid.md
       - Baselines: baselines.md
       - Evaluation: evaluation.md
+      - highway-env and gymnasium: highway-env.md
+      - Reliability: reliability.md
       - Errors: errors.md
   - API reference:
       - Interface and planning: api/planning.md
