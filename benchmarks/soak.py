@@ -20,7 +20,7 @@ Three parts, each batched and jitted once:
    whose action is the best by the root's lower bounds (`check_decisions`).
 
 The resident set size (`/proc/self/status` VmRSS) is sampled after every batch; after a
-warm-up (one full batch of each part, all programs compiled) it may grow at most
+warm-up (one full batch of each part and suite, all programs compiled) it may grow at most
 `--max-rss-growth` (5 %) over the warm-up's highest sample. Exit status 1 when any
 check fails.
 
@@ -430,17 +430,19 @@ def warm_up(
     overrides: tuple[tuple[str, Any], ...] = (),
     num_steps: int | None = None,
 ) -> None:
-    """One full batch of each part (compiles every program and reaches the working set
-    of a batch and its checks), then the RSS baseline."""
-    # A full world batch: the baseline must hold the working set of checking one.
+    """One full batch of each part and of every suite (compiles every program and
+    reaches the working set of a batch and its checks), then the RSS baseline."""
+    # A full world batch of every suite: the baseline must hold the working set of
+    # checking one (a warm-up of one adversarial batch left the first two batches of
+    # the run 5.7 % above it, and the RSS flat from then on).
     warm = dataclasses.replace(
         sizes,
-        world_episodes=sizes.world_batch,
+        world_episodes=sizes.world_batch * len(SUITES),
         cid_decisions=sizes.cid_batch,
         capacity_decisions=sizes.cid_batch,
     )
     quiet = Monitor()
-    world_soak(seed + 1, warm, quiet, _mute, SUITES[:1], num_steps)
+    world_soak(seed + 1, warm, quiet, _mute, SUITES, num_steps)
     cid_soak(seed + 1, warm.cid_decisions, sizes.cid_batch, quiet, None, _mute, overrides)
     cid_soak(
         seed + 1,
