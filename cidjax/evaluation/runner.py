@@ -115,6 +115,21 @@ def episode_key(seed: int, episode: int) -> jax.Array:
     return jax.random.fold_in(jax.random.PRNGKey(int(seed)), int(episode))
 
 
+def classifiers_sha256(classifiers: Any) -> str:
+    """SHA-256 of the classifier weights (every leaf's bytes, in tree order)."""
+    digest = hashlib.sha256()
+    for leaf in jax.tree.leaves(classifiers):
+        digest.update(np.asarray(leaf).tobytes())
+    return digest.hexdigest()
+
+
+def overrides_record(
+    planner_overrides: tuple[tuple[str, tuple[tuple[str, Any], ...]], ...],
+) -> dict[str, dict[str, str]]:
+    """Per planner, its overridden settings as reprs (JSON-safe, comparable)."""
+    return {p: {k: repr(v) for k, v in kv} for p, kv in planner_overrides}
+
+
 def fingerprint(
     settings: EvalSettings, world_config: WorldConfig, classifiers: Any
 ) -> dict[str, Any]:
@@ -125,19 +140,14 @@ def fingerprint(
     planner_settings = {
         p: repr(make_planner(p, **settings.overrides_for(p))) for p in sorted(settings.planners)
     }
-    digest = hashlib.sha256()
-    for leaf in jax.tree.leaves(classifiers):
-        digest.update(np.asarray(leaf).tobytes())
     return {
         "suite": settings.suite,
         "seed": settings.seed,
         "episodes": settings.episodes,
         "planners": sorted(settings.planners),
-        "planner_overrides": {
-            p: {k: repr(v) for k, v in kv} for p, kv in settings.planner_overrides
-        },
+        "planner_overrides": overrides_record(settings.planner_overrides),
         "planner_settings": planner_settings,
-        "classifiers_sha256": digest.hexdigest(),
+        "classifiers_sha256": classifiers_sha256(classifiers),
         "world_config": repr(world_config),
         "cidjax_version": __version__,
     }

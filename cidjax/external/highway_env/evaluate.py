@@ -13,7 +13,6 @@ table.md.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import importlib.metadata
 import time
 from collections.abc import Callable, Sequence
@@ -27,7 +26,13 @@ from cidjax import __version__
 from cidjax.errors import UserError
 from cidjax.evaluation.metrics import mean_interval, summarize_planner
 from cidjax.evaluation.report import report_markdown, write_report
-from cidjax.evaluation.runner import EpisodeResult, episode_key, episode_seed
+from cidjax.evaluation.runner import (
+    EpisodeResult,
+    classifiers_sha256,
+    episode_key,
+    episode_seed,
+    overrides_record,
+)
 from cidjax.evaluation.store import EpisodeStore
 from cidjax.external.highway_env.adapter import (
     SCENARIOS,
@@ -198,9 +203,6 @@ def fingerprint(settings: HighwaySettings, classifiers) -> dict[str, Any]:
         p: ENV_EGOS[p] if p in ENV_EGOS else repr(make_planner(p, **settings.overrides_for(p)))
         for p in sorted(settings.planners)
     }
-    digest = hashlib.sha256()
-    for leaf in jax.tree.leaves(classifiers):
-        digest.update(np.asarray(leaf).tobytes())
     scenario = get_scenario(settings.scenario)
     return {
         "world": "highway-env",
@@ -212,11 +214,9 @@ def fingerprint(settings: HighwaySettings, classifiers) -> dict[str, Any]:
         "seed": settings.seed,
         "episodes": settings.episodes,
         "planners": sorted(settings.planners),
-        "planner_overrides": {
-            p: {k: repr(v) for k, v in kv} for p, kv in settings.planner_overrides
-        },
+        "planner_overrides": overrides_record(settings.planner_overrides),
         "planner_settings": planner_settings,
-        "classifiers_sha256": digest.hexdigest(),
+        "classifiers_sha256": classifiers_sha256(classifiers),
         "cidjax_version": __version__,
     }
 
