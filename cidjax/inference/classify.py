@@ -51,22 +51,31 @@ class TrajectoryBeliefs:
     track: np.ndarray
     tracks: tuple[tuple[str, int], ...]
 
+    def _by_track(self) -> list[np.ndarray]:
+        """Per track, its window indices in time order (one sort for all tracks)."""
+        order = np.lexsort((self.windows.t_end_s, self.track))
+        starts = np.flatnonzero(np.diff(self.track[order])) + 1
+        return np.split(order, starts)
+
+    def final_styles(self) -> np.ndarray:
+        """`f32[M, 4]` each track's filtered style after its last window."""
+        return self.filtered_style[[mine[-1] for mine in self._by_track()]]
+
     def vehicle_rows(self) -> list[dict[str, Any]]:
         """One summary per track: windows, final filtered style, shares of predictions."""
         rows = []
         intent_pred = self.intent_probs.argmax(-1)
-        for m, (location, vehicle) in enumerate(self.tracks):
-            mine = np.flatnonzero(self.track == m)
-            last = mine[np.argmax(self.windows.t_end_s[mine])]
-            final = self.filtered_style[last]
+        t = self.windows.t_end_s
+        for (location, vehicle), mine in zip(self.tracks, self._by_track(), strict=True):
+            final = self.filtered_style[mine[-1]]
             keep = self.windows.intent[mine] == Intent.LANE_KEEP
             rows.append(
                 {
                     "location": location,
                     "vehicle_id": vehicle,
                     "windows": int(mine.size),
-                    "first_s": float(self.windows.t_end_s[mine].min()),
-                    "last_s": float(self.windows.t_end_s[mine].max()),
+                    "first_s": float(t[mine[0]]),
+                    "last_s": float(t[mine[-1]]),
                     "final_style": STYLE_NAMES[int(final.argmax())],
                     **{f"p_{n}": float(p) for n, p in zip(STYLE_NAMES, final, strict=True)},
                     "keep_windows": int(keep.sum()),
@@ -85,7 +94,7 @@ class TrajectoryBeliefs:
         w = self.windows
         pred = self.intent_probs.argmax(-1)
         keep = w.intent == Intent.LANE_KEEP
-        finals = [r["final_style"] for r in self.vehicle_rows()]
+        finals = self.final_styles().argmax(-1)
         return {
             "windows": int(len(w.intent)),
             "tracks": len(self.tracks),
@@ -98,7 +107,7 @@ class TrajectoryBeliefs:
             "window_style_counts": {
                 n: int(np.sum(self.style_probs.argmax(-1) == k)) for k, n in enumerate(STYLE_NAMES)
             },
-            "final_style_counts": {n: finals.count(n) for n in STYLE_NAMES},
+            "final_style_counts": {n: int(np.sum(finals == k)) for k, n in enumerate(STYLE_NAMES)},
         }
 
 

@@ -188,7 +188,7 @@ def test_headerless_file_with_wrong_column_count(tmp_path):
         load_ngsim(path)
 
 
-def test_bad_units(tmp_path, reference):
+def test_bad_units(tmp_path):
     with pytest.raises(UserError, match=r"units must be one of \['ft', 'm'\]; got 'yd'"):
         load_ngsim(tmp_path / "any.csv", units="yd")
 
@@ -214,6 +214,9 @@ def test_beliefs_are_distributions_per_window_and_track(beliefs, reference):
     rows = beliefs.vehicle_rows()
     assert [r["vehicle_id"] for r in rows] == [1, 2, 3, 4]
     assert sum(r["windows"] for r in rows) == n
+    finals = [r["final_style"] for r in rows]
+    counts = beliefs.summary()["final_style_counts"]
+    assert counts == {name: finals.count(name) for name in counts}
 
 
 def test_filter_follows_window_order_not_file_order(beliefs, reference):
@@ -247,7 +250,8 @@ def test_command_line(tmp_path, capsys):
 
 
 def test_command_line_errors(tmp_path, capsys):
-    assert main(["classify", str(tmp_path / "none.csv")]) == 2
+    out = tmp_path / "out"
+    assert main(["classify", str(tmp_path / "none.csv"), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "cidjax classify: error: NGSIM file not found" in err and "Traceback" not in err
-    assert not (tmp_path / "classify").exists()
+    assert not out.exists()  # nothing written
