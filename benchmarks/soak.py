@@ -284,44 +284,32 @@ def random_inputs(key: jax.Array, road: Any, num_vehicles: int = NUM_VEHICLES) -
     )
 
 
-def legal_actions(planner: Any, obs: Any) -> jax.Array:
-    """bool[3]: the actions the CID model allows the ego of `obs` (`cid.model.legal_actions`)."""
-    from cidjax import road as road_lib
-    from cidjax.cid.model import LANE_OFFSET
-    from cidjax.types import Action
+def legal_actions(planner: Any, inputs: Any) -> jax.Array:
+    """bool[3]: the actions the CID model allows the ego of `inputs`
+    (`cid.model.legal_actions` on the root the planner builds)."""
+    from cidjax.cid import belief as belief_lib
+    from cidjax.cid import model as cid_model
 
-    road = obs.road
-    lane = road_lib.lane_index(road, obs.y[0])
-    x_end = obs.x[0] + obs.speed[0] * planner.config.predictor.lane_change_time
-    target = lane + LANE_OFFSET
-    ok = road_lib.lane_exists(road, target, obs.x[0]) & road_lib.lane_exists(road, target, x_end)
-    return ok.at[Action.LANE_KEEP].set(True)
-
-
-_DECIDE: dict[str, Callable[..., Any]] = {}
-"""`make_decide`'s functions by `repr(planner)` (planners hold arrays: not hashable)."""
+    config = planner.config
+    params = belief_lib.make_params(config, inputs, inputs.style_probs)
+    zeros = jnp.zeros(inputs.obs.x.shape, jnp.int32)
+    root = belief_lib.root_state(inputs, params, zeros, zeros)
+    return cid_model.legal_actions(config, params, root)
 
 
-def make_decide(planner: Any) -> Callable[..., Any]:
-    """Jitted `(keys [B], roads [B]) -> (command, info, legal bool[B, 3])`: one decision
-    of `planner` on `random_inputs` per key, `lax.map` over the batch (one function per
-    planner, so that the warm-up's compile serves the run)."""
-    name = repr(planner)
-    if name not in _DECIDE:
-        _DECIDE[name] = _decide_fn(planner)
-    return _DECIDE[name]
+def _decide_one(planner: Any, key: jax.Array, road: Any):
+    k_in, k_act = jax.random.split(key)
+    inputs = random_inputs(k_in, road)
+    command, _, info = planner.act(k_act, planner.init(road), inputs)
+    return command, info, legal_actions(planner, inputs)
 
 
-def _decide_fn(planner: Any) -> Callable[..., Any]:
-
-    def one(args):
-        key, road = args
-        k_in, k_act = jax.random.split(key)
-        inputs = random_inputs(k_in, road)
-        command, _, info = planner.act(k_act, planner.init(road), inputs)
-        return command, info, legal_actions(planner, inputs.obs)
-
-    return jax.jit(lambda keys, roads: jax.lax.map(one, (keys, roads)))
+@jax.jit
+def decide(planner: Any, keys: jax.Array, roads: Any):
+    """`(command, info, legal bool[B, 3])`: one decision of `planner` (a pytree `CIDPlanner`,
+    traced: planners that differ only in their traced leaves share the program) on
+    `random_inputs` per key, `lax.map` over the batch `keys [B]`, `roads [B]`."""
+    return jax.lax.map(lambda args: _decide_one(planner, *args), (keys, roads))
 
 
 def check_decisions(out: Any, monitor: Monitor, where: str, margin: float) -> dict[str, int]:
@@ -385,7 +373,6 @@ def cid_soak(
     if capacity_nodes is not None:
         settings["max_nodes"] = capacity_nodes
     planner = make_planner("cid", **settings)
-    decide = make_decide(planner)
     rng = np.random.default_rng([seed, 1 if capacity_nodes is None else 2])
     base = jax.random.fold_in(jax.random.PRNGKey(seed), 7 if capacity_nodes is None else 11)
     where = "cid" if capacity_nodes is None else f"cid ({capacity_nodes} nodes)"
@@ -399,7 +386,7 @@ def cid_soak(
         keys = jax.random.split(jax.random.fold_in(base, b), batch)
         roads = make_roads(rng, batch)
         t1 = time.perf_counter()
-        out = jax.device_get(decide(keys, roads))
+        out = jax.device_get(decide(planner, keys, roads))
         if b == 0:
             first_s = time.perf_counter() - t1
         n = min(batch, decisions - b * batch)
