@@ -1,4 +1,5 @@
-"""`cidjax simulate`: run one world episode with the built-in lane-keeping ego."""
+"""`cidjax simulate`: run one world episode with the built-in lane-keeping ego (in cidjax's
+world, or in SUMO with `--world sumo`)."""
 
 from __future__ import annotations
 
@@ -25,6 +26,8 @@ def register(subparsers) -> None:
             "cidjax simulate --scenario scenario-1 --seed 0 --render out.gif --json out.json",
             "# the first 30 s (120 steps of 0.25 s) of a random adversarial episode, as a strip",
             "cidjax simulate --scenario adversarial --seed 7 --steps 120 --strip adv7.png",
+            "# the same scenario in SUMO (extra sumo), drawn by cidjax's renderer",
+            "cidjax simulate --world sumo --scenario scenario-1 --seed 0 --render sumo.gif",
         ),
     )
     parser.add_argument(
@@ -62,6 +65,13 @@ def register(subparsers) -> None:
         metavar="WORLD.yaml",
         help="world config YAML (default: the shipped configs/world/default.yaml)",
     )
+    parser.add_argument(
+        "--world",
+        default=None,
+        choices=["sumo"],
+        help="sumo: run the scenario in Eclipse SUMO (pip install 'cidjax[sumo]'; SUMO's "
+        "drivers, cidjax's ego controller; see docs/sumo.md) instead of cidjax's world",
+    )
     parser.set_defaults(func=run)
 
 
@@ -82,12 +92,26 @@ def run(args: argparse.Namespace) -> int:
     check_output_file("--json", args.json, (".json",))
     check_output_file("--render", args.render, (".gif",))
     check_output_file("--strip", args.strip, (".png", ".pdf", ".svg"))
-    with user_input():
-        params = scenarios.sample_scenario(args.scenario, args.seed, config)
     num_steps = args.steps if args.steps is not None else config.max_steps
-    print(f"simulating {args.scenario} seed {args.seed} ({num_steps} steps)...", file=sys.stderr)
-    record = rollout(scenarios.episode_key(args.seed), params, config, num_steps=num_steps)
-    record = jax.device_get(record)
+    if args.world == "sumo":
+        from cidjax.external.sumo.evaluate import simulate
+
+        print(
+            f"simulating {args.scenario} seed {args.seed} in SUMO ({num_steps} steps)...",
+            file=sys.stderr,
+        )
+        with user_input():
+            scenarios.get_scenario(args.scenario)
+        _, trace = simulate(args.scenario, args.seed, num_steps=num_steps, config=config)
+        record = trace.record
+    else:
+        with user_input():
+            params = scenarios.sample_scenario(args.scenario, args.seed, config)
+        print(
+            f"simulating {args.scenario} seed {args.seed} ({num_steps} steps)...", file=sys.stderr
+        )
+        record = rollout(scenarios.episode_key(args.seed), params, config, num_steps=num_steps)
+        record = jax.device_get(record)
     print(episode_summary(record, f"{args.scenario} seed {args.seed}"))
     if args.json:
         write_record_json(record, args.json, meta={"scenario": args.scenario, "seed": args.seed})
