@@ -128,12 +128,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument(
         "--world",
-        metavar="WORLD.yaml|highway-env",
+        metavar="WORLD.yaml|highway-env|sumo",
         help="world config the episodes run in (default: the shipped "
         "configs/world/default.yaml), or highway-env: run in highway-env's highway-v0 or "
         "merge-v0 (extra highway), e.g. `--world highway-env --scenario merge --episodes 40`: "
         "CID, optimistic, lane keeping and highway-env's IDM/MOBIL ego by default; see "
-        "--scenario, --traffic and docs/highway-env.md",
+        "--scenario, --traffic and docs/highway-env.md; or sumo: the same suites and "
+        "planners in Eclipse SUMO (extra sumo; SUMO's drivers; also the planner lane-keep), "
+        "e.g. `--world sumo --suite scenario-1 --episodes 2`, into results/sumo/<suite> by "
+        "default; see docs/sumo.md",
     )
     parser.add_argument(
         "--scenario",
@@ -268,6 +271,38 @@ def run_highway_env(args: argparse.Namespace, config: dict[str, Any]) -> int:
     return 0
 
 
+def run_sumo(args: argparse.Namespace, config: dict[str, Any]) -> int:
+    """`cidjax evaluate --world sumo`: the config's suite, planners, episodes, seed, planner
+    overrides and gifs, overridden by the flags; --out defaults to results/sumo/<suite>."""
+    from cidjax.external.sumo.evaluate import SumoSettings
+    from cidjax.external.sumo.evaluate import evaluate as evaluate_sumo
+    from cidjax.external.sumo.runtime import import_libsumo
+
+    import_libsumo()  # a UserError naming pip install 'cidjax[sumo]' when it is missing
+    for flag in ("scenario", "traffic", "duration"):
+        if getattr(args, flag, None) is not None:
+            raise UserError(f"--{flag} is a setting of --world {HIGHWAY_ENV}, not of --world sumo")
+    suite = args.suite or config.get("suite", "adversarial")
+    overrides = config.get("planner_overrides", {}) or {}
+    settings = SumoSettings(
+        suite=suite,
+        planners=tuple(split_names(args.planners) if args.planners else config["planners"]),
+        episodes=args.episodes if args.episodes is not None else config.get("episodes", 2),
+        seed=args.seed if args.seed is not None else config.get("seed", 0),
+        out_dir=args.out or f"results/sumo/{suite}",
+        planner_overrides=tuple(
+            (name, tuple(sorted(kv.items()))) for name, kv in sorted(overrides.items())
+        ),
+        gifs=config.get("gifs", True) and not args.no_gifs,
+    )
+    check_output_dir("--out", settings.out_dir)
+    summary = evaluate_sumo(settings, show_progress=not args.quiet)
+    print(summary["table_markdown"])
+    names = ", ".join(Path(path).name for path in summary["paths"].values())
+    print(f"results in {settings.out_dir}/ ({names})")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.report import report_markdown
     from cidjax.evaluation.runner import evaluate
@@ -277,6 +312,8 @@ def run(args: argparse.Namespace) -> int:
     import_plugins([*config.get("plugins", []), *args.plugin])
     if args.world == HIGHWAY_ENV:
         return run_highway_env(args, config)
+    if args.world == "sumo":
+        return run_sumo(args, config)
     for flag in ("scenario", "traffic", "duration"):
         if getattr(args, flag, None) is not None:
             raise UserError(f"--{flag} is a setting of --world {HIGHWAY_ENV}; got no such --world")
