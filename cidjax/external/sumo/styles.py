@@ -103,6 +103,7 @@ def normal_vtype(rng: np.random.Generator, config: WorldConfig, lane_width: floa
         "decel": _uniform(rng, n.comfort_decel),
         "emergencyDecel": float(n.max_decel),
         "maxSpeedLat": lane_width / _uniform(rng, n.lc_duration),
+        "lcAccelLat": float(n.max_lat_accel),
         "lcSigma": 0.0,
     }
     for key, bounds in NORMAL_RANGES.items():
@@ -228,6 +229,7 @@ def erratic_vtype(driver: Driver, config: WorldConfig, normal: dict) -> dict:
             lcAssertive=LAT_ASSERTIVE,
             lcCooperative=0.0,
             maxSpeedLat=LAT_MAX_SPEED,
+            lcAccelLat=float(config.lat_erratic.max_lat_accel),
         )
     attrs["emergencyDecel"] = max(float(attrs["emergencyDecel"]), float(attrs["decel"]))
     return attrs
