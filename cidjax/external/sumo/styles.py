@@ -22,8 +22,10 @@ the episode's generator and scaled by the scenario's `intensity`):
   random target; SUMO's safe speed (speed mode 31) still keeps it off the car ahead.
 - laterally erratic: `lcSigma` `LAT_LC_SIGMA` (lateral wander), `lcImpatience` 1,
   `lcAssertive` `LAT_ASSERTIVE` and `lcCooperative` 0 (accepts any gap), `maxSpeedLat`
-  `LAT_MAX_SPEED`. TraCI (lane-change mode 0: SUMO neither re-centres it nor changes
-  lanes on its own): the in-lane oscillation (`osc_amplitude`, `osc_frequency`) and lane
+  `LAT_MAX_SPEED`, `lcAccelLat` = `lat_erratic.max_lat_accel`, and lane-change mode
+  `LAT_ERRATIC_LC_MODE` (SUMO's own strategic and speed-gain changes, with those
+  parameters, and its sublane motion; TraCI's requests without regard for others).
+  TraCI: the in-lane oscillation (`osc_amplitude`, `osc_frequency`) and lane
   changes to a random adjacent lane at `event_rate` with no gap check, along cidjax's
   cosine profile over `lc_duration`, turned back with `abort_prob` at `abort_fraction`
   of the way, each as `changeSublane` toward the profile's next position every 0.25 s.
@@ -68,6 +70,12 @@ LAT_MAX_SPEED = 4.0
 1.2 s peaks at 3.9 m/s)."""
 NORMAL_LC_MODE = 0b011001010101
 """SUMO's default lane-change mode (1621), restored when a driver turns normal."""
+LAT_ERRATIC_LC_MODE = 0b010000010001
+"""Lane-change mode of a laterally erratic driver (1041): SUMO's strategic and
+speed-gain changes (with the assertive, uncooperative parameters above) and its sublane
+motion (where `lcSigma` acts) on, cooperative and keep-right changes off, and TraCI's
+`changeSublane` requests executed without regard for other drivers (bits 8-9 = 0) and
+before SUMO's own sublane wishes."""
 
 EGO_TYPE = "ego"
 NORMAL_DIST = "normal"
@@ -275,10 +283,10 @@ class ErraticDrivers:
         return int(Style.NORMAL)
 
     def start(self, traci) -> None:
-        """First call: lane-change mode 0 for laterally erratic drivers, anchors."""
+        """First call: `LAT_ERRATIC_LC_MODE` for the laterally erratic drivers."""
         for d, vid in zip(self.drivers, self.ids, strict=True):
             if d.lat_erratic:
-                traci.vehicle.setLaneChangeMode(vid, 0)
+                traci.vehicle.setLaneChangeMode(vid, LAT_ERRATIC_LC_MODE)
             d.anchor_lane = -1
         self.started = True
 
@@ -333,8 +341,8 @@ class ErraticDrivers:
 
     def _lateral(self, traci, d: Driver, vid: str, x: float, y: float, speed: float) -> None:
         w = self.lane_width
-        if d.anchor_lane < 0:
-            d.anchor_lane = int(np.clip(np.floor(y / w), 0, 100))
+        if not d.lc_active:  # SUMO's own changes move it too: anchor where it is
+            d.anchor_lane = int(max(np.floor(y / w), 0))
         centre = (d.anchor_lane + 0.5) * w
         if not d.lc_active:
             rate = d.lat_event_rate * d.intensity
