@@ -129,16 +129,18 @@ def _act(agent, key, state, obs):
 def classifier_tallies(record, info: dict[str, np.ndarray]) -> dict[str, Any]:
     """What the agent's classifiers said about the episode's vehicles.
 
-    `style_final[s]`: for the vehicles of true style `s` at their last observed row
-    (`Style` names), how many ended with each filtered style (argmax of `style_probs`,
-    `NUM_STYLES` counts). `keep_windows`: decisions (rows >= 4, a full 1 s window) where a
-    valid exo-vehicle kept its lane (true intent LANE_KEEP over the window);
-    `keep_called_keep`: how many the intent classifier called LANE_KEEP."""
+    `style_final[s]`: for the vehicles of true style `s` at the last row the agent
+    observed them (`info["observed"]`, the observation's valid mask; at least 5 rows),
+    by `Style` name, how many ended with each filtered style (argmax of `style_probs`,
+    `NUM_STYLES` counts). `keep_windows`: decisions (a full 1 s window of 5 observed rows)
+    where a normal exo-vehicle kept its lane (true intent LANE_KEEP, i.e. lateral speed
+    under `world.INTENT_SPEED`, over the window); `keep_called_keep`: how many of them
+    the intent classifier called LANE_KEEP."""
     style_p = info.get("style_probs")
     intent_p = info.get("intent_probs")
     if style_p is None or intent_p is None:
         return {}
-    valid = np.asarray(record.valid)
+    valid = np.asarray(info.get("observed", record.valid)) & np.asarray(record.valid)
     style = np.asarray(record.style)
     intent = np.asarray(record.intent)
     rows, v = valid.shape
@@ -182,6 +184,7 @@ def run_episode(
     state = agent.init(world.road, key)
     limit = config.max_steps if max_steps is None else int(max_steps)
     infos: list[dict[str, np.ndarray]] = []
+    observed: list[np.ndarray] = []
     agent_s = 0.0
     speeds: list[float] = []
     for step in range(limit):
@@ -190,6 +193,7 @@ def run_episode(
         command, info = jax.device_get((command, info))
         agent_s += time.perf_counter() - t0
         infos.append({k: np.asarray(v) for k, v in info.items()})
+        observed.append(np.asarray(obs.valid))
         speeds.append(float(obs.speed[0]))
         world.step(command, obs)
         if world.done:
@@ -200,6 +204,8 @@ def run_episode(
         for k in infos[0]:
             stacked = np.stack([i[k] for i in infos])
             info_rows[k] = np.concatenate([stacked, stacked[-1:]], axis=0)
+        seen = np.stack(observed)
+        info_rows["observed"] = np.concatenate([seen, seen[-1:]], axis=0)
     record = world.record(info_rows)
     outcome = int(record.outcome) if world.done else int(Outcome.TIMEOUT)
     decisions = len(infos)
