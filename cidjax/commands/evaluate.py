@@ -10,6 +10,7 @@ from cidjax.commands import add_command, check_output_dir, split_names, user_inp
 from cidjax.errors import UserError, UserFileNotFoundError
 
 if TYPE_CHECKING:
+    from cidjax.evaluation.executor import ExecutorSpec
     from cidjax.evaluation.runner import EvalSettings
     from cidjax.world.config import WorldConfig
 
@@ -28,6 +29,8 @@ CONFIG_KEYS = {
     "batch_mode": str,
     "world": str,
     "plugins": list,
+    "executor": str,
+    "workers": int,
 }
 
 
@@ -127,6 +130,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="episodes run at once, > 0 (default: the config's batch_size)",
     )
     parser.add_argument(
+        "--executor",
+        choices=("serial", "local", "ray"),
+        help="where the episodes run: local (default: one worker process per core, each "
+        "pinned to its core), serial (in this process) or ray (Ray actors, extra ray; "
+        "see --address); the records are the same whichever (config: executor)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="worker processes of --executor local or ray, >= 0 (default 0: one per core, "
+        "or per CPU of the Ray cluster; config: workers)",
+    )
+    parser.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="with --executor ray: a running Ray cluster, e.g. 10.0.0.5:6379 or auto "
+        "(default: start a local Ray instance)",
+    )
+    parser.add_argument(
         "--world",
         metavar="WORLD.yaml|highway-env|sumo",
         help="world config the episodes run in (default: the shipped "
@@ -203,6 +226,21 @@ def settings_from_args(args: argparse.Namespace, config: dict[str, Any]):
         gifs=config.get("gifs", True),
         batch_mode=config.get("batch_mode", "map"),
     )
+
+
+def executor_from_args(
+    args: argparse.Namespace, config: dict[str, Any], plugins: list[str]
+) -> ExecutorSpec:
+    """The `ExecutorSpec` of `--executor/--workers/--address` over the config's
+    `executor`/`workers` (default: local, one worker per core); workers import
+    `plugins` (the config's and --plugin's)."""
+    from cidjax.evaluation.executor import ExecutorSpec
+
+    kind = args.executor or config.get("executor", "local")
+    workers = args.workers if args.workers is not None else config.get("workers", 0)
+    if args.address is not None and kind != "ray":
+        raise UserError(f"--address is a setting of --executor ray; got --executor {kind}")
+    return ExecutorSpec(kind=kind, workers=workers, address=args.address, plugins=tuple(plugins))
 
 
 def world_from_args(args: argparse.Namespace, config: dict[str, Any]) -> WorldConfig | None:
@@ -309,7 +347,8 @@ def run(args: argparse.Namespace) -> int:
     from cidjax.plugins import import_plugins
 
     config = load_eval_config(args.config)
-    import_plugins([*config.get("plugins", []), *args.plugin])
+    plugins = [*config.get("plugins", []), *args.plugin]
+    import_plugins(plugins)
     if args.world == HIGHWAY_ENV:
         return run_highway_env(args, config)
     if args.world == "sumo":
@@ -320,9 +359,12 @@ def run(args: argparse.Namespace) -> int:
     with user_input():
         settings = settings_from_args(args, config)
         world_config = world_from_args(args, config)
+        executor = executor_from_args(args, config, plugins)
     check_planners(settings)
     check_output_dir("--out", settings.out_dir)
-    summary = evaluate(settings, world_config=world_config, show_progress=not args.quiet)
+    summary = evaluate(
+        settings, world_config=world_config, show_progress=not args.quiet, executor=executor
+    )
     title = f"{settings.suite} suite, seed {settings.seed}"
     print(report_markdown(summary["planners"], title, summary["per_scenario"]))
     names = ", ".join(Path(path).name for path in summary["paths"].values())

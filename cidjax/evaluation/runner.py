@@ -22,6 +22,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from cidjax import __version__
+from cidjax.evaluation.executor import (
+    ExecutorSpec,
+    TaskResult,
+    WorkerContext,
+    make_tasks,
+    run_tasks,
+)
 from cidjax.evaluation.metrics import summarize_by_scenario, summarize_planner
 from cidjax.evaluation.report import write_report
 from cidjax.evaluation.store import WORLD_FILE, EpisodeStore
@@ -206,6 +213,48 @@ def _scenario_labels(suite: str, seeds: Sequence[int]) -> list[str]:
     return [world_scenarios.scenario_label(suite, s) for s in seeds]
 
 
+_CHUNK_PROGRAMS: dict[Any, Any] = {}
+"""This process's compiled `run_chunk` programs, by `_program_key` (oldest dropped past
+`MAX_CHUNK_PROGRAMS`)."""
+MAX_CHUNK_PROGRAMS = 16
+
+
+def _program_key(args: Any, config: WorldConfig, batch_mode: str) -> Any:
+    """What a compiled `run_chunk` depends on: the arguments' tree structure (the static
+    settings of the agent and planner live there) and leaf shapes, the world and the mode.
+    The CID family (cid, cid-despot, pessimistic, optimistic) shares one key: their
+    belief mode and importance sampling are leaves, not structure."""
+    leaves, treedef = jax.tree.flatten(args)
+    return treedef, _leaf_types(leaves), config, batch_mode
+
+
+def _leaf_types(leaves: Sequence[Any]) -> tuple[tuple[tuple[int, ...], str], ...]:
+    """(shape, dtype name) of each leaf (arrays or Python scalars)."""
+    types = []
+    for leaf in leaves:
+        dtype = getattr(leaf, "dtype", None)
+        types.append((np.shape(leaf), str(dtype if dtype is not None else np.result_type(leaf))))
+    return tuple(types)
+
+
+def chunk_program(
+    keys: jax.Array, states: Any, agent: Any, config: WorldConfig, batch_mode: str
+) -> tuple[Callable[..., Any], float]:
+    """The compiled `run_chunk(keys, states, agent)` of these shapes and settings, from
+    this process's cache or compiled now; and the seconds spent compiling (0.0 when
+    cached). Planners that differ only in traced settings run one program."""
+    key = _program_key((keys, states, agent), config, batch_mode)
+    program = _CHUNK_PROGRAMS.get(key)
+    if program is not None:
+        return program, 0.0
+    start = time.perf_counter()
+    program = world_loop.run_chunk.lower(keys, states, agent, config, True, batch_mode).compile()
+    if len(_CHUNK_PROGRAMS) >= MAX_CHUNK_PROGRAMS:
+        del _CHUNK_PROGRAMS[next(iter(_CHUNK_PROGRAMS))]
+    _CHUNK_PROGRAMS[key] = program
+    return program, time.perf_counter() - start
+
+
 def run_planner(
     name: str,
     settings: EvalSettings,
@@ -266,7 +315,6 @@ def run_episodes(
         return all_results, traces, timing
     batch = settings.batch_size
     sharding = world_loop.batch_sharding(batch)
-    compiled = None
     max_steps = world_config.max_steps
     for start in range(0, len(episodes), batch):
         chunk_episodes = episodes[start : start + batch]
@@ -284,16 +332,10 @@ def run_episodes(
         while step < max_steps:
             n = min(settings.chunk_steps, max_steps - step)
             chunk_keys = world_loop.shard_batch(world_loop.step_keys(keys, step, n), sharding)
-            if compiled is None or n != settings.chunk_steps:
-                t0 = time.perf_counter()
-                fn = world_loop.run_chunk.lower(
-                    chunk_keys, states, agent, world_config, True, settings.batch_mode
-                ).compile()
-                if n == settings.chunk_steps:
-                    compiled = fn
-                timing["compile_s"] += time.perf_counter() - t0
-            else:
-                fn = compiled
+            fn, compile_s = chunk_program(
+                chunk_keys, states, agent, world_config, settings.batch_mode
+            )
+            timing["compile_s"] += compile_s
             t0 = time.perf_counter()
             states, frames = fn(chunk_keys, states, agent)
             done = np.asarray(states.world.done)
@@ -346,40 +388,49 @@ def evaluate(
     world_config: WorldConfig | None = None,
     classifiers=None,
     show_progress: bool = True,
+    executor: ExecutorSpec | None = None,
 ) -> dict[str, Any]:
     """Evaluate `settings.planners` on `settings.suite` and write the report files.
 
     `world_config` defaults to the shipped world; the one used is saved as
-    `DIR/world.yaml`. Returns the summary (the content of `summary.json`).
+    `DIR/world.yaml`. `executor` says where the episodes run (default: in this process;
+    `ExecutorSpec("local")` on every core); the records are the same whichever.
+    Returns the summary (the content of `summary.json`).
     """
     from tqdm.auto import tqdm
 
     from cidjax.inference.online import load_default_classifiers
 
+    executor = executor or ExecutorSpec()
     world_config = world_config or default_world_config()
     classifiers = classifiers if classifiers is not None else load_default_classifiers()
     planners = list(settings.planners) or planner_names()
     settings = dataclasses.replace(settings, planners=tuple(planners))
     store = EpisodeStore(settings.out_dir, fingerprint(settings, world_config, classifiers))
     save_world_config(world_config, store.out_dir / WORLD_FILE)
-    gif_wanted = _gif_chooser(settings) if settings.gifs else None
-    traces: list[EpisodeTrace] = []
-    timings = {}
+    pending = {p: [e for e in range(settings.episodes) if not store.done(p, e)] for p in planners}
+    tasks = make_tasks(planners, pending, settings.batch_size)
+    context = WorkerContext(
+        settings=settings,
+        world_config=world_config,
+        classifiers=jax.device_get(classifiers),
+        plugins=executor.plugins,
+    )
+    timings = {p: {"compile_s": 0.0, "run_s": 0.0} for p in planners}
+    candidates: list[EpisodeTrace] = []
     total = len(planners) * settings.episodes
-    already = sum(store.done(p, e) for p in planners for e in range(settings.episodes))
+    already = total - sum(len(e) for e in pending.values())
     with tqdm(total=total, initial=already, desc="episodes", disable=not show_progress) as bar:
-        for name in planners:
-            bar.set_postfix_str(name)
-            found, timings[name] = run_planner(
-                name,
-                settings,
-                store,
-                world_config,
-                classifiers,
-                progress=lambda n: bar.update(n),
-                keep_trace=gif_wanted,
-            )
-            traces += found
+
+        def on_result(result: TaskResult) -> None:
+            store.append(r.as_dict() for r in result.results)
+            timings[result.task.planner]["compile_s"] += result.compile_s
+            timings[result.task.planner]["run_s"] += result.run_s
+            candidates.extend(result.traces)
+            bar.set_postfix_str(result.task.planner)
+            bar.update(len(result.results))
+
+        run_tasks(executor, context, tasks, lambda p: program_key(settings, p), on_result)
     records = {p: store.planner_records(p, settings.episodes) for p in planners}
     summaries = {p: summarize_planner(records[p]) for p in planners}
     per_scenario = summarize_by_scenario(records)
@@ -400,6 +451,7 @@ def evaluate(
         planner_order=planners,
         per_scenario=per_scenario,
     )
+    traces = chosen_traces(candidates, planners)
     if settings.gifs and traces:
         from cidjax.evaluation.animate import write_episode_gifs
 
@@ -412,9 +464,19 @@ def evaluate(
     }
 
 
-def _gif_chooser(settings: EvalSettings) -> Callable[[EpisodeResult], bool]:
+def program_key(settings: EvalSettings, planner: str) -> Any:
+    """Which compiled program planner `planner` runs in `settings` (equal keys: one
+    compile): a pytree planner's structure and leaf shapes, else the planner itself."""
+    built = make_planner(planner, **settings.overrides_for(planner))
+    leaves, treedef = jax.tree.flatten(built)
+    if len(leaves) == 1 and leaves[0] is built:
+        return ("static", built)
+    return treedef, _leaf_types(leaves)
+
+
+def gif_chooser() -> Callable[[EpisodeResult], bool]:
     """Keep the first collision of each planner and the first CID episode of each paper
-    scenario (by the scenario label) among the episodes run now."""
+    scenario (by the scenario label) among the episodes it is shown."""
     seen: set[tuple[str, str]] = set()
 
     def wanted(result: EpisodeResult) -> bool:
@@ -428,3 +490,15 @@ def _gif_chooser(settings: EvalSettings) -> Callable[[EpisodeResult], bool]:
         return bool(new)
 
     return wanted
+
+
+def chosen_traces(
+    candidates: Sequence[EpisodeTrace], planners: Sequence[str]
+) -> list[EpisodeTrace]:
+    """The GIF traces of a run from its tasks' candidates (each task's own `gif_chooser`
+    picks): `gif_chooser` again over them in planner and episode order, so the choice is
+    the one a single in-order pass makes, whatever the tasks' order and executor."""
+    order = {p: i for i, p in enumerate(planners)}
+    wanted = gif_chooser()
+    ranked = sorted(candidates, key=lambda t: (order[t.result.planner], t.result.episode))
+    return [trace for trace in ranked if wanted(trace.result)]

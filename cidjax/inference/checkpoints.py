@@ -94,6 +94,14 @@ class Classifier:
     forgetting: jax.Array
     task: str = flax.struct.field(pytree_node=False, default="style")
 
+    def __reduce__(self):
+        """Pickle as the model config and host weights (the graph definition holds
+        functions that do not pickle): how a classifier reaches worker processes."""
+        config = dataclasses.asdict(nnx.merge(self.graphdef, self.state).config)
+        arrays = _flat_pure(self.state)
+        prior = np.asarray(self.prior)
+        return _unpickle_classifier, (config, arrays, prior, float(self.forgetting), self.task)
+
     @property
     def num_features(self) -> int:
         return 5 if self.task == "intent" else 3
@@ -152,17 +160,23 @@ def load_classifier(path: str | Path) -> Classifier:
         ) from None
     except (KeyError, ValueError, TypeError, OSError) as error:
         raise UserError(f"{path} is not a cidjax classifier file: {error}") from None
+    return _assemble(model, arrays, prior, meta["forgetting"], meta["task"], str(path))
+
+
+def _assemble(model, arrays: dict, prior, forgetting: float, task: str, where: str) -> Classifier:
+    """A `Classifier` of the fresh `model` given its weights `arrays` (`_flat_pure`
+    names), checked against the model's own (`where` names the source in errors)."""
     expected = _flat_pure(nnx.state(model))
     if set(expected) != set(arrays):
         missing = sorted(set(expected) ^ set(arrays))
-        raise UserError(f"{path}: weights do not match the model config (keys {missing[:3]})")
+        raise UserError(f"{where}: weights do not match the model config (keys {missing[:3]})")
     pure = nnx.to_pure_dict(nnx.state(model))
     flat, treedef = jax.tree_util.tree_flatten_with_path(pure)
     leaves = []
     for key_path, like in flat:
         value = arrays["param" + jax.tree_util.keystr(key_path)]
         if value.shape != np.shape(like):
-            raise UserError(f"{path}: weight {jax.tree_util.keystr(key_path)} has wrong shape")
+            raise UserError(f"{where}: weight {jax.tree_util.keystr(key_path)} has wrong shape")
         leaves.append(jnp.asarray(value))
     state = nnx.state(model)
     nnx.replace_by_pure_dict(state, jax.tree.unflatten(treedef, leaves))
@@ -172,6 +186,11 @@ def load_classifier(path: str | Path) -> Classifier:
         graphdef=graphdef,
         state=state,
         prior=jnp.asarray(prior, jnp.float32),
-        forgetting=jnp.float32(meta["forgetting"]),
-        task=meta["task"],
+        forgetting=jnp.float32(forgetting),
+        task=task,
     )
+
+
+def _unpickle_classifier(model_config: dict, arrays: dict, prior, forgetting, task) -> Classifier:
+    model = make_model(ModelConfig(**model_config), seed=0)
+    return _assemble(model, arrays, prior, forgetting, task, "a pickled classifier")

@@ -105,15 +105,37 @@ def start_episode(
 
 
 def step_episode(
-    key: jax.Array, state: EpisodeState, config: WorldConfig, agent: AgentProtocol
+    key: jax.Array,
+    state: EpisodeState,
+    config: WorldConfig,
+    agent: AgentProtocol,
+    skip_finished: bool = True,
 ) -> tuple[EpisodeState, Frame]:
     """One 0.25 s step: the agent decides on what it observes, the world steps.
 
     A finished episode is left unchanged: the world step is a no-op on it, and the
-    agent's state and the counters are frozen too.
+    agent's state and the counters are frozen too. With `skip_finished` the agent is not
+    even asked (`lax.cond`; its command and info are zeros, which the record never shows):
+    a batch run one episode after another (`lax.map`) then spends no search on the
+    episodes that ended before the others. Under `vmap` a cond runs both branches, so the
+    "vmap" batch mode turns it off.
     """
     k_agent, k_world = jax.random.split(key)
-    command, agent_state, info = agent.act(k_agent, state.agent, env.observe(state.world))
+    obs = env.observe(state.world)
+
+    def decide(_):
+        return agent.act(k_agent, state.agent, obs)
+
+    if skip_finished:
+        shapes = jax.eval_shape(decide, None)
+
+        def idle(_):
+            command, _, info = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+            return command, state.agent, info
+
+        command, agent_state, info = jax.lax.cond(state.world.done, idle, decide, None)
+    else:
+        command, agent_state, info = decide(None)
     command = EgoCommand(
         action=jnp.asarray(command.action, jnp.int32),
         speed_mode=jnp.asarray(command.speed_mode, jnp.int32),
@@ -151,12 +173,13 @@ def run_steps(
     config: WorldConfig,
     agent: AgentProtocol,
     record: bool = True,
+    skip_finished: bool = True,
 ) -> tuple[EpisodeState, Frame | None]:
     """`step_episode` scanned over `keys` [n] (unbatched); the frames stacked [n, ...]
     when `record`, else None."""
 
     def body(st, k):
-        st, frame = step_episode(k, st, config, agent)
+        st, frame = step_episode(k, st, config, agent, skip_finished)
         return st, frame if record else None
 
     return jax.lax.scan(body, state, keys)
@@ -212,10 +235,13 @@ def episode_record(initial: WorldState, frames: Frame, final: WorldState) -> Epi
     )
 
 
-def _episode(key, scenario, agent, config: WorldConfig, num_steps: int) -> EpisodeRecord:
+def _episode(
+    key, scenario, agent, config: WorldConfig, num_steps: int, skip_finished: bool = True
+) -> EpisodeRecord:
     k_reset, k_run = jax.random.split(key)
     state = start_episode(k_reset, scenario, config, agent)
-    final, frames = run_steps(jax.random.split(k_run, num_steps), state, config, agent)
+    keys = jax.random.split(k_run, num_steps)
+    final, frames = run_steps(keys, state, config, agent, skip_finished=skip_finished)
     assert frames is not None  # run_steps records by default
     return episode_record(state.world, frames, final.world)
 
@@ -283,7 +309,11 @@ def lockstep(agent: AgentProtocol, batch_mode: str) -> AgentProtocol:
 def _rollout_batch(keys, scenarios, agent, config, num_steps, chunk_size):
     batch_mode = "vmap" if chunk_size is None or chunk_size >= keys.shape[0] else "map"
     run = functools.partial(
-        _episode, agent=lockstep(agent, batch_mode), config=config, num_steps=num_steps
+        _episode,
+        agent=lockstep(agent, batch_mode),
+        config=config,
+        num_steps=num_steps,
+        skip_finished=batch_mode == "map",
     )
     return over_episodes(run, keys, scenarios, batch_mode=batch_mode, chunk_size=chunk_size)
 
@@ -336,7 +366,11 @@ def run_chunk(
       batch_mode: one of `BATCH_MODES`.
     """
     run = functools.partial(
-        run_steps, config=config, agent=lockstep(agent, batch_mode), record=record
+        run_steps,
+        config=config,
+        agent=lockstep(agent, batch_mode),
+        record=record,
+        skip_finished=batch_mode == "map",
     )
     return over_episodes(run, keys, states, batch_mode=batch_mode)
 
