@@ -134,8 +134,8 @@ class SumoWorld:
         default the shipped one.
       step_length_s: SUMO's step, s; must divide 0.25 s.
       sensor_range_m: observation range, m.
-      seed: SUMO's own random seed offset (its vType draws and Krauss noise use
-        `seed + episode seed`).
+
+    `reset(params, seed)` seeds SUMO (its vType draws and Krauss noise) with `seed`.
     """
 
     def __init__(
