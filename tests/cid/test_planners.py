@@ -125,6 +125,7 @@ def test_cid_family_shares_one_compiled_program(decisions, family_act):
     assert np.all(pessimistic_speed <= np.asarray(info["target_speed"]) + 1e-3)
 
 
+@pytest.mark.slow  # its own lockstep compile; tests/despot/test_search.py checks lockstep fast
 def test_lockstep_batch_gives_the_same_decisions(decisions):
     """The evaluation's "vmap" mode runs CID's searches in lockstep (one vmap axis): each
     situation gets the decision and root bounds it gets in the plain vmap."""
