@@ -47,6 +47,7 @@ nav:
       - Baselines: baselines.md
       - Evaluation: evaluation.md
       - highway-env and gymnasium: highway-env.md
+      - SUMO: sumo.md
       - Reliability: reliability.md
       - Errors: errors.md
   - API reference:
@@ -58,3 +59,4 @@ nav:
       - Baselines: api/baselines.md
       - Evaluation: api/evaluation.md
       - Road, trajectories, geometry: api/road.md
+      - SUMO world: api/sumo.md

@@ -69,6 +69,7 @@ class SumoSettings:
       episodes, seed, out_dir, planner_overrides, gifs: as `EvalSettings`.
       step_length_s: SUMO's step, s (divides 0.25 s).
       sensor_range_m: the ego observes vehicles this close, m.
+      car_following: the normal drivers' model, "Krauss" or "IDM" (`SumoWorld`).
     """
 
     suite: str = "scenario-1"
@@ -80,6 +81,7 @@ class SumoSettings:
     gifs: bool = True
     step_length_s: float = STEP_LENGTH_S
     sensor_range_m: float = SENSOR_RANGE_M
+    car_following: str = "Krauss"
 
     def __post_init__(self) -> None:
         from cidjax.planning import planner_names
@@ -262,6 +264,7 @@ def fingerprint(settings: SumoSettings, config: WorldConfig, classifiers) -> dic
         "world_config": repr(config),
         "step_length_s": settings.step_length_s,
         "sensor_range_m": settings.sensor_range_m,
+        **({} if settings.car_following == "Krauss" else {"car_following": settings.car_following}),
         "cidjax_version": __version__,
     }
 
@@ -356,7 +359,9 @@ def evaluate(
     total = len(settings.planners) * settings.episodes
     already = sum(store.done(p, e) for p in settings.planners for e in range(settings.episodes))
     with (
-        SumoWorld(config, settings.step_length_s, settings.sensor_range_m) as world,
+        SumoWorld(
+            config, settings.step_length_s, settings.sensor_range_m, settings.car_following
+        ) as world,
         tqdm(total=total, initial=already, desc="episodes", disable=not show_progress) as bar,
     ):
         for name in settings.planners:

@@ -95,14 +95,22 @@ def _uniform(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
     return float(rng.uniform(bounds[0], bounds[1]))
 
 
-def normal_vtype(rng: np.random.Generator, config: WorldConfig, lane_width: float) -> dict:
-    """The attributes of one normal vType: Krauss + SL2015, `world.normal` ranges for
-    tau (time_headway), minGap, accel (max_accel), decel (comfort_decel), emergencyDecel
-    (max_decel) and maxSpeedLat (lane width / lc_duration), `NORMAL_RANGES` for the rest."""
+CAR_FOLLOWING = ("Krauss", "IDM")
+"""Car-following models of the normal drivers: SUMO's Krauss (the default) or SUMO's IDM
+(with `world.normal.idm_delta` and no `sigma`)."""
+
+
+def normal_vtype(
+    rng: np.random.Generator, config: WorldConfig, lane_width: float, car_following="Krauss"
+) -> dict:
+    """The attributes of one normal vType: `car_following` (Krauss or IDM) + SL2015,
+    `world.normal` ranges for tau (time_headway), minGap, accel (max_accel), decel
+    (comfort_decel), emergencyDecel (max_decel), maxSpeedLat (lane width / lc_duration)
+    and lcAccelLat (max_lat_accel), `NORMAL_RANGES` for the rest."""
     n = config.normal
     attrs: dict[str, Any] = {
         "vClass": "passenger",
-        "carFollowModel": "Krauss",
+        "carFollowModel": car_following,
         "laneChangeModel": "SL2015",
         "latAlignment": "center",
         "tau": _uniform(rng, n.time_headway),
@@ -116,6 +124,9 @@ def normal_vtype(rng: np.random.Generator, config: WorldConfig, lane_width: floa
     }
     for key, bounds in NORMAL_RANGES.items():
         attrs[key] = _uniform(rng, bounds)
+    if car_following == "IDM":
+        attrs["delta"] = float(n.idm_delta)
+        attrs["sigma"] = 0.0
     return attrs
 
 
@@ -219,6 +230,8 @@ def erratic_vtype(driver: Driver, config: WorldConfig, normal: dict) -> dict:
     """The vType of an erratic driver: a normal vType (`normal`) with the SUMO
     parameters of its style (see the module doc)."""
     attrs = dict(normal)
+    attrs["carFollowModel"] = "Krauss"  # the erratic styles are defined on Krauss
+    attrs.pop("delta", None)
     if driver.lon_erratic:
         attrs.update(
             sigma=LON_SIGMA,

@@ -134,6 +134,8 @@ class SumoWorld:
         default the shipped one.
       step_length_s: SUMO's step, s; must divide 0.25 s.
       sensor_range_m: observation range, m.
+      car_following: the normal drivers' SUMO car-following model, "Krauss" (default)
+        or "IDM" (`styles.CAR_FOLLOWING`).
 
     `reset(params, seed)` seeds SUMO (its vType draws and Krauss noise) with `seed`.
     """
@@ -143,8 +145,15 @@ class SumoWorld:
         config: WorldConfig | None = None,
         step_length_s: float = STEP_LENGTH_S,
         sensor_range_m: float = SENSOR_RANGE_M,
+        car_following: str = "Krauss",
     ):
         self.config = config or default_world_config()
+        if car_following not in styles.CAR_FOLLOWING:
+            raise UserError(
+                f"car_following must be one of {', '.join(styles.CAR_FOLLOWING)}, "
+                f"got {car_following!r}"
+            )
+        self.car_following = car_following
         substeps = STEP_SECONDS / step_length_s
         if not step_length_s > 0 or abs(substeps - round(substeps)) > 1e-6:
             raise UserError(f"step_length_s must divide {STEP_SECONDS} s, got {step_length_s!r}")
@@ -188,7 +197,8 @@ class SumoWorld:
         self.present_slots = np.asarray(host.valid, bool)
         lane_width = self.road_host["lane_width"]
         normal_types = [
-            styles.normal_vtype(rng, self.config, lane_width) for _ in range(styles.NORMAL_TYPES)
+            styles.normal_vtype(rng, self.config, lane_width, self.car_following)
+            for _ in range(styles.NORMAL_TYPES)
         ]
         normal_ids = [f"normal{k}" for k in range(styles.NORMAL_TYPES)]
         drivers, driver_ids, lines, vehicles = [], [], [], []
