@@ -13,7 +13,7 @@ from cidjax.evaluation.store import episode_result
 from cidjax.world.config import default_world_config
 
 WORLD = dataclasses.replace(default_world_config(), time_limit_s=8.0)
-MEASURED = ("decision_latency_ms", "compile_s")
+MEASURED = ("decision_latency_ms", "compile_s", "run_s")
 """summary.json figures that are measurements (wall time), not results."""
 
 

@@ -132,6 +132,7 @@ def _results(out: Path) -> tuple[dict, list[dict]]:
     for stats in summary["planners"].values():
         stats.pop("decision_latency_ms")
         stats.pop("compile_s")
+        stats.pop("run_s", None)
     for per_planner in summary["per_scenario"].values():
         for stats in per_planner.values():
             stats.pop("decision_latency_ms", None)

@@ -436,6 +436,7 @@ def evaluate(
     per_scenario = summarize_by_scenario(records)
     for name in planners:
         summaries[name]["compile_s"] = round(timings[name]["compile_s"], 2)
+        summaries[name]["run_s"] = round(timings[name]["run_s"], 2)
     meta = {
         "suite": settings.suite,
         "seed": settings.seed,

@@ -338,13 +338,26 @@ def rollout_batch(
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
+def _reset_batch(keys: jax.Array, scenarios: ScenarioParams, config: WorldConfig) -> WorldState:
+    return jax.vmap(functools.partial(env.reset, config=config))(keys, scenarios)
+
+
+@jax.jit
+def _init_agents(keys: jax.Array, worlds: WorldState, agent: AgentProtocol) -> Any:
+    return jax.vmap(lambda k, w: agent.init(w.road, jax.random.fold_in(k, AGENT_INIT_SALT)))(
+        keys, worlds
+    )
+
+
 def start_batch(
     keys: jax.Array, scenarios: ScenarioParams, agent: AgentProtocol, config: WorldConfig
 ) -> EpisodeState:
-    """`start_episode` vmapped over keys [B] and scenarios [B, ...] (place the result on
-    the devices with `shard_batch`)."""
-    start = functools.partial(start_episode, config=config, agent=agent)
-    return jax.vmap(start)(keys, scenarios)
+    """`start_episode` over keys [B] and scenarios [B, ...] (place the result on the
+    devices with `shard_batch`). The world's reset and the agents' init are compiled
+    apart, so that the reset (a few seconds of compiling) is compiled once per world
+    and batch size, not once per agent."""
+    worlds = _reset_batch(keys, scenarios, config)
+    return EpisodeState(world=worlds, agent=_init_agents(keys, worlds, agent))
 
 
 @functools.partial(jax.jit, static_argnames=("config", "record", "batch_mode"), donate_argnums=1)

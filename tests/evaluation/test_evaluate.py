@@ -39,7 +39,7 @@ def _table(out_dir):
 
 def _without_latency(planners):
     return {
-        p: {k: v for k, v in s.items() if k not in ("decision_latency_ms", "compile_s")}
+        p: {k: v for k, v in s.items() if k not in ("decision_latency_ms", "compile_s", "run_s")}
         for p, s in planners.items()
     }
 

@@ -50,6 +50,7 @@ def _table(out: Path) -> dict:
     for stats in summary["planners"].values():
         stats.pop("decision_latency_ms")
         stats.pop("compile_s")
+        stats.pop("run_s")
     return summary["planners"]
 
 
