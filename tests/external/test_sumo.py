@@ -160,3 +160,23 @@ def test_evaluate_and_simulate_commands(tmp_path):
     gif = tmp_path / "sumo.gif"
     code = main(["simulate", "--world", "sumo", "--steps", "12", "--render", str(gif)])
     assert code == 0 and gif.stat().st_size > 0
+
+
+def test_same_seed_same_episode(world):
+    params = scenarios.sample_scenario("scenario-5", 4, CONFIG)
+    runs = []
+    for _ in range(2):
+        world.reset(params, 4)
+        for _ in range(40):
+            world.step(EgoCommand.lane(Action.LANE_KEEP))
+            if world.done:
+                break
+        runs.append(world.record())
+    assert np.array_equal(runs[0].x, runs[1].x) and np.array_equal(runs[0].y, runs[1].y)
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(UserError, match="car_following"):
+        SumoWorld(CONFIG, car_following="Wiedemann")
+    with pytest.raises(UserError, match="step_length_s"):
+        SumoWorld(CONFIG, step_length_s=0.07)
