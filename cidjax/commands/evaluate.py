@@ -34,8 +34,10 @@ CONFIG_KEYS = {
 }
 
 
-def load_eval_config(path: Path | str) -> dict[str, Any]:
-    """Read an evaluation YAML; unknown keys or wrong types are errors naming the key."""
+def load_eval_config(path: Path | str, extra_keys: dict[str, type] | None = None) -> dict[str, Any]:
+    """Read an evaluation YAML; unknown keys or wrong types are errors naming the key
+    (`extra_keys`: more allowed keys and their types, e.g. a sweep's `grid`)."""
+    allowed = {**CONFIG_KEYS, **(extra_keys or {})}
     import yaml
 
     path = Path(path)
@@ -47,11 +49,11 @@ def load_eval_config(path: Path | str) -> dict[str, Any]:
         raise UserError(f"evaluation config {path} is not valid YAML: {error}") from None
     if not isinstance(data, dict):
         raise UserError(f"{path}: expected a mapping of settings, got {type(data).__name__}")
-    unknown = sorted(set(data) - set(CONFIG_KEYS))
+    unknown = sorted(set(data) - set(allowed))
     if unknown:
-        raise UserError(f"{path}: unknown key(s) {unknown}; allowed: {sorted(CONFIG_KEYS)}")
+        raise UserError(f"{path}: unknown key(s) {unknown}; allowed: {sorted(allowed)}")
     for key, value in data.items():
-        expected = CONFIG_KEYS[key]
+        expected = allowed[key]
         if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
             raise UserError(f"{path}: {key} must be {expected.__name__}, got {value!r}")
     for name, settings in data.get("planner_overrides", {}).items():
@@ -60,6 +62,30 @@ def load_eval_config(path: Path | str) -> dict[str, Any]:
                 f"{path}: planner_overrides.{name} must be a mapping of settings, got {settings!r}"
             )
     return data
+
+
+def add_executor_arguments(parser: argparse.ArgumentParser) -> None:
+    """--executor, --workers and --address (of `evaluate` and `sweep`)."""
+    parser.add_argument(
+        "--executor",
+        choices=("serial", "local", "ray"),
+        help="where the episodes run: local (default: one worker process per core, each "
+        "pinned to its core), serial (in this process) or ray (Ray actors, extra ray; "
+        "see --address); the records are the same whichever (config: executor)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="worker processes of --executor local or ray, >= 0 (default 0: one per core, "
+        "or per CPU of the Ray cluster; config: workers)",
+    )
+    parser.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="with --executor ray: a running Ray cluster, e.g. 10.0.0.5:6379 or auto "
+        "(default: start a local Ray instance)",
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -129,26 +155,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="N",
         help="episodes run at once, > 0 (default: the config's batch_size)",
     )
-    parser.add_argument(
-        "--executor",
-        choices=("serial", "local", "ray"),
-        help="where the episodes run: local (default: one worker process per core, each "
-        "pinned to its core), serial (in this process) or ray (Ray actors, extra ray; "
-        "see --address); the records are the same whichever (config: executor)",
-    )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        metavar="N",
-        help="worker processes of --executor local or ray, >= 0 (default 0: one per core, "
-        "or per CPU of the Ray cluster; config: workers)",
-    )
-    parser.add_argument(
-        "--address",
-        metavar="ADDR",
-        help="with --executor ray: a running Ray cluster, e.g. 10.0.0.5:6379 or auto "
-        "(default: start a local Ray instance)",
-    )
+    add_executor_arguments(parser)
     parser.add_argument(
         "--world",
         metavar="WORLD.yaml|highway-env|sumo",
