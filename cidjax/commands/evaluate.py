@@ -350,7 +350,7 @@ def run_sumo(args: argparse.Namespace, config: dict[str, Any]) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from cidjax.evaluation.report import report_markdown
-    from cidjax.evaluation.runner import evaluate
+    from cidjax.evaluation.runner import code_label, evaluate
     from cidjax.plugins import import_plugins
 
     config = load_eval_config(args.config)
@@ -372,7 +372,7 @@ def run(args: argparse.Namespace) -> int:
     summary = evaluate(
         settings, world_config=world_config, show_progress=not args.quiet, executor=executor
     )
-    title = f"{settings.suite} suite, seed {settings.seed}"
+    title = f"{settings.suite} suite, seed {settings.seed} ({code_label()})"
     print(report_markdown(summary["planners"], title, summary["per_scenario"]))
     names = ", ".join(Path(path).name for path in summary["paths"].values())
     print(f"results in {settings.out_dir}/ ({names})")

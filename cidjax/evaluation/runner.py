@@ -11,6 +11,7 @@ finished episodes are read back, never rerun.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import time
 from collections.abc import Callable, Sequence
@@ -128,6 +129,26 @@ def classifiers_sha256(classifiers: Any) -> str:
     for leaf in jax.tree.leaves(classifiers):
         digest.update(np.asarray(leaf).tobytes())
     return digest.hexdigest()
+
+
+@functools.cache
+def source_sha256() -> str:
+    """SHA-256 of the code that runs: every `.py` and `.yaml` file of the installed
+    `cidjax` package (relative path and bytes, in path order), so that a table names the
+    code that made it even between versions."""
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".yaml")):
+        if "__pycache__" in path.parts:
+            continue
+        digest.update(str(path.relative_to(root)).encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def code_label() -> str:
+    """`cidjax <version>, source <first 12 hex digits of source_sha256>`."""
+    return f"cidjax {__version__}, source {source_sha256()[:12]}"
 
 
 def overrides_record(
@@ -444,12 +465,15 @@ def evaluate(
         "batch_size": settings.batch_size,
         "devices": len(jax.local_devices()),
         "planner_order": planners,
+        "cidjax_version": __version__,
+        "source_sha256": source_sha256(),
     }
     paths = write_report(
         settings.out_dir,
         summaries,
         meta,
         planner_order=planners,
+        title=f"{settings.suite} suite, seed {settings.seed} ({code_label()})",
         per_scenario=per_scenario,
     )
     traces = chosen_traces(candidates, planners)

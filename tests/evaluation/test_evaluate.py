@@ -75,6 +75,17 @@ def test_summary_has_every_key(full_run):
         for key in ("episodes", "collisions", "successes", "timeouts"):
             assert sum(per_scenario[label][name][key] for label in labels) == stats[key]
     assert (full_run / "scenarios.png").exists()
+    # Every table names the code that made it.
+    from cidjax import __version__
+    from cidjax.evaluation.runner import source_sha256
+
+    summary = json.loads((full_run / "summary.json").read_text())
+    assert summary["cidjax_version"] == __version__
+    assert summary["source_sha256"] == source_sha256() and len(source_sha256()) == 64
+    assert (
+        f"cidjax {__version__}, source {source_sha256()[:12]}"
+        in (full_run / "table.md").read_text()
+    )
 
 
 def test_same_seed_same_table_and_resume(full_run, tmp_path):
