@@ -23,4 +23,4 @@ lateral_lookahead_s: 1.0      # ... or will overlap within this time at its late
 min_time_between_changes_s: 4.0
 return_to_destination: true   # move back toward the destination lane when clear
 destination_stop_distance_m: 100.0  # per lane to cross: the goal is an obstacle
-command_horizon_s: 2.0        # = world ego lon_horizon_s (configs/world/default.yaml)
+command_horizon_s: 2.0        # s a speed change is commanded over (target = v + a * this)

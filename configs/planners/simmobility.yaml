@@ -31,4 +31,4 @@ min_lane_room_m: 50.0
 lane_margin_m: 0.3
 lateral_lookahead_s: 0.0      # MITSIM: a car counts in the lanes it overlaps now
 min_time_between_changes_s: 4.0
-command_horizon_s: 2.0        # = world ego lon_horizon_s (configs/world/default.yaml)
+command_horizon_s: 2.0        # s a speed change is commanded over (target = v + a * this)
