@@ -425,13 +425,11 @@ def simulate(
     `seed` (the scenario's seed, as `cidjax simulate`), driven by `planner`. Returns the
     record and the trace (render it with `cidjax.world.render.render_gif`)."""
     config = config or default_world_config()
-    settings = SumoSettings(
-        suite=scenario if scenario in SUITES else "scenario-1",
+    world_scenarios.get_scenario(scenario)  # an unknown name: the UserError naming the known
+    settings = SumoSettings(  # only the planner and its overrides are used here
         planners=(planner,),
         planner_overrides=((planner, tuple(sorted((overrides or {}).items()))),),
     )
-    if scenario not in world_scenarios.list_scenarios():
-        world_scenarios.get_scenario(scenario)  # the UserError naming the known ones
     with SumoWorld(config) as world:
         agent = make_ego(planner, settings, world.num_vehicles)
         # episode_seed(0, seed) == seed: the same episode as `cidjax simulate --seed`.

@@ -331,6 +331,9 @@ class ErraticDrivers:
             traci.vehicle.setSpeed(vid, -1.0)
         if was_lat and not d.lat_erratic:
             traci.vehicle.setLaneChangeMode(vid, NORMAL_LC_MODE)
+        elif d.lat_erratic and not was_lat:
+            # A switch into a laterally erratic style (its vType has been erratic since 0 s).
+            traci.vehicle.setLaneChangeMode(vid, LAT_ERRATIC_LC_MODE)
 
     def _longitudinal(self, traci, d: Driver, vid: str, speed: float) -> None:
         cfg = self.config.lon_erratic
