@@ -79,16 +79,23 @@ def test_normal_drivers_stay_collision_free_for_60_s(world):
     params = scenarios.sample_scenario("normal", 3, CONFIG)
     obs = world.reset(params, 3)
     assert int(np.asarray(obs.valid).sum()) >= 7
+    # A slow lane-keeping ego (6 m/s: the goal is out of reach for 60 s), SUMO's drivers
+    # around and behind it.
+    slow = EgoCommand(
+        action=np.int32(Action.LANE_KEEP),
+        speed_mode=np.int32(SpeedMode.TARGET_SPEED),
+        speed_value=np.float32(6.0),
+    )
     for _ in range(240):  # 60 s
-        report = world.step(EgoCommand.lane(Action.LANE_KEEP))
+        report = world.step(slow)
         assert not report.exo_collision
-        if world.done:
-            break
-    assert world.time_s >= 40.0 or world.done
+        assert not world.done
+    assert world.time_s == pytest.approx(60.0)
     assert world.sumo_collisions == [] and world.box_collisions == []
     record = world.record()
-    moved = record.x[-1, 1:][record.valid[-1, 1:]] - record.x[0, 1:][record.valid[-1, 1:]]
-    assert (moved > 0).all()  # SUMO drove them
+    for j in np.nonzero(record.valid[0, 1:])[0] + 1:  # SUMO drove each of them on
+        last = int(np.nonzero(record.valid[:, j])[0][-1])
+        assert record.x[last, j] - record.x[0, j] > 10.0
 
 
 def test_ego_follows_left_into_the_next_lane_within_the_quintic(world):
