@@ -46,6 +46,9 @@ CASES = {
     "evaluate-out-is-a-file": (["evaluate", "--planners", "reactive", "--out", "f.txt"], {"f.txt": "keep"}, r"--out 'f.txt' exists and is not a folder"),
     "evaluate-missing-plugin-file": (["evaluate", "--plugin", "mine.py"], {}, r"plugin 'mine.py': no file mine.py"),
     "evaluate-missing-plugin-module": (["evaluate", "--plugin", "no_such_pkg.planners"], {}, r"plugin 'no_such_pkg.planners': cannot import no_such_pkg.planners"),
+    "evaluate-executor-on-sumo": (["evaluate", "--world", "sumo", "--executor", "ray"], {}, r"--executor is a setting of cidjax's own world; --world sumo runs its episodes in this process"),
+    "evaluate-address-without-ray": (["evaluate", "--executor", "local", "--address", "auto"], {}, r"--address is a setting of --executor ray; got --executor local"),
+    "evaluate-negative-workers": (["evaluate", "--workers", "-2"], {}, r"workers must be a non-negative integer, got -2"),
     "evaluate-missing-world": (["evaluate", "--world", "w.yaml"], {}, r"world config not found: w.yaml"),
     # evaluation YAML
     "eval-yaml-unknown-key": (["evaluate", "--config", "e.yaml"], {"e.yaml": "episode: 3\n"}, r"unknown key\(s\) \['episode'\]; allowed: \['batch_mode',"),

@@ -309,11 +309,7 @@ def run_highway_env(args: argparse.Namespace, config: dict[str, Any]) -> int:
         ) from None
     settings = highway_settings_from_args(args, config)
     check_output_dir("--out", settings.out_dir)
-    summary = evaluate_highway(settings, show_progress=not args.quiet)
-    print(summary["table_markdown"])
-    names = ", ".join(Path(path).name for path in summary["paths"].values())
-    print(f"results in {settings.out_dir}/ ({names})")
-    return 0
+    return _print_results(evaluate_highway(settings, show_progress=not args.quiet), settings)
 
 
 def run_sumo(args: argparse.Namespace, config: dict[str, Any]) -> int:
@@ -341,7 +337,11 @@ def run_sumo(args: argparse.Namespace, config: dict[str, Any]) -> int:
         gifs=config.get("gifs", True) and not args.no_gifs,
     )
     check_output_dir("--out", settings.out_dir)
-    summary = evaluate_sumo(settings, show_progress=not args.quiet)
+    return _print_results(evaluate_sumo(settings, show_progress=not args.quiet), settings)
+
+
+def _print_results(summary: dict[str, Any], settings: Any) -> int:
+    """Print an external world's table and where its files are."""
     print(summary["table_markdown"])
     names = ", ".join(Path(path).name for path in summary["paths"].values())
     print(f"results in {settings.out_dir}/ ({names})")
@@ -356,6 +356,13 @@ def run(args: argparse.Namespace) -> int:
     config = load_eval_config(args.config)
     plugins = [*config.get("plugins", []), *args.plugin]
     import_plugins(plugins)
+    if args.world in (HIGHWAY_ENV, "sumo"):
+        for flag in ("executor", "workers", "address"):
+            if getattr(args, flag, None) is not None:
+                raise UserError(
+                    f"--{flag} is a setting of cidjax's own world; --world {args.world} "
+                    "runs its episodes in this process"
+                )
     if args.world == HIGHWAY_ENV:
         return run_highway_env(args, config)
     if args.world == "sumo":

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +41,7 @@ from cidjax.evaluation.runner import (
     classifiers_sha256,
     episode_key,
     episode_seed,
+    gif_chooser,
     overrides_record,
 )
 from cidjax.evaluation.store import EpisodeStore
@@ -323,22 +323,6 @@ def sumo_markdown(summaries: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _gif_chooser() -> Callable[[EpisodeResult], bool]:
-    seen: set[tuple[str, str]] = set()
-
-    def wanted(result: EpisodeResult) -> bool:
-        keys = []
-        if result.outcome == "collision":
-            keys.append((result.planner, "collision"))
-        if result.planner == "cid":
-            keys.append(("cid", result.scenario))
-        new = [k for k in keys if k not in seen]
-        seen.update(new)
-        return bool(new)
-
-    return wanted
-
-
 def evaluate(
     settings: SumoSettings,
     config: WorldConfig | None = None,
@@ -354,7 +338,7 @@ def evaluate(
     config = config or default_world_config()
     classifiers = classifiers if classifiers is not None else load_default_classifiers()
     store = EpisodeStore(settings.out_dir, fingerprint(settings, config, classifiers))
-    gif_wanted = _gif_chooser() if settings.gifs else None
+    gif_wanted = gif_chooser() if settings.gifs else None
     traces: list[EpisodeTrace] = []
     total = len(settings.planners) * settings.episodes
     already = sum(store.done(p, e) for p in settings.planners for e in range(settings.episodes))
