@@ -170,13 +170,22 @@ def fingerprint(
     }
     return {
         "suite": settings.suite,
+        "world_config": repr(world_config),
+        **run_record(settings, planner_settings, classifiers),
+    }
+
+
+def run_record(settings: Any, planner_settings: dict[str, str], classifiers: Any) -> dict[str, Any]:
+    """The fingerprint keys of every world's evaluation: seed, episodes, planners, their
+    overrides and full settings (`planner_settings`), the classifier digest, the version.
+    `settings` has `seed`, `episodes`, `planners` and `planner_overrides`."""
+    return {
         "seed": settings.seed,
         "episodes": settings.episodes,
         "planners": sorted(settings.planners),
         "planner_overrides": overrides_record(settings.planner_overrides),
         "planner_settings": planner_settings,
         "classifiers_sha256": classifiers_sha256(classifiers),
-        "world_config": repr(world_config),
         "cidjax_version": __version__,
     }
 

@@ -22,16 +22,14 @@ from typing import Any
 import jax
 import numpy as np
 
-from cidjax import __version__
 from cidjax.errors import UserError
 from cidjax.evaluation.metrics import mean_interval, summarize_planner
 from cidjax.evaluation.report import report_markdown, write_report
 from cidjax.evaluation.runner import (
     EpisodeResult,
-    classifiers_sha256,
     episode_key,
     episode_seed,
-    overrides_record,
+    run_record,
 )
 from cidjax.evaluation.store import EpisodeStore
 from cidjax.external.highway_env.adapter import (
@@ -211,13 +209,7 @@ def fingerprint(settings: HighwaySettings, classifiers) -> dict[str, Any]:
         "traffic": settings.traffic,
         "duration_s": settings.duration_s or scenario.duration_s,
         "num_vehicles": settings.num_vehicles,
-        "seed": settings.seed,
-        "episodes": settings.episodes,
-        "planners": sorted(settings.planners),
-        "planner_overrides": overrides_record(settings.planner_overrides),
-        "planner_settings": planner_settings,
-        "classifiers_sha256": classifiers_sha256(classifiers),
-        "cidjax_version": __version__,
+        **run_record(settings, planner_settings, classifiers),
     }
 
 

@@ -29,7 +29,6 @@ from typing import Any
 import jax
 import numpy as np
 
-from cidjax import __version__
 from cidjax.errors import UserError
 from cidjax.evaluation.metrics import summarize_by_scenario, summarize_planner
 from cidjax.evaluation.report import report_markdown, write_report
@@ -38,11 +37,10 @@ from cidjax.evaluation.runner import (
     SUITES,
     EpisodeResult,
     EpisodeTrace,
-    classifiers_sha256,
     episode_key,
     episode_seed,
     gif_chooser,
-    overrides_record,
+    run_record,
 )
 from cidjax.evaluation.store import EpisodeStore
 from cidjax.external.sumo.runtime import sumo_version
@@ -255,17 +253,11 @@ def fingerprint(settings: SumoSettings, config: WorldConfig, classifiers) -> dic
         "world": "sumo",
         "sumo_version": sumo_version(),
         "suite": settings.suite,
-        "seed": settings.seed,
-        "episodes": settings.episodes,
-        "planners": sorted(settings.planners),
-        "planner_overrides": overrides_record(settings.planner_overrides),
-        "planner_settings": planner_settings,
-        "classifiers_sha256": classifiers_sha256(classifiers),
         "world_config": repr(config),
         "step_length_s": settings.step_length_s,
         "sensor_range_m": settings.sensor_range_m,
         **({} if settings.car_following == "Krauss" else {"car_following": settings.car_following}),
-        "cidjax_version": __version__,
+        **run_record(settings, planner_settings, classifiers),
     }
 
 
