@@ -16,8 +16,9 @@ Three parts:
    planner run): per step of the loop, the world alone (a lane-keeping agent), the
    world with inference (the max-likelihood planner: classifiers, filter, no search),
    the planner's whole loop; and the decision itself, `jit(agent.act)` on states the
-   loop visited (every 8th step of each episode); their ratio is what the loop adds
-   around a decision.
+   loop visited (each running episode at the start of every chunk), on part 1's first
+   batch, reusing its compiled programs; their ratio is what the loop adds around a
+   decision.
 3. **Parallel**: the same evaluation with `ExecutorSpec("local", workers=W)`; the wall
    times of both, their ratio, and whether the records are equal.
 
@@ -117,14 +118,14 @@ def profile(settings, planner: str, classifiers, world_config) -> dict[str, floa
     import jax.numpy as jnp
     import numpy as np
 
-    from cidjax.evaluation.runner import RESET_SALT, episode_key, episode_seed
+    from cidjax.evaluation.runner import RESET_SALT, chunk_program, episode_key, episode_seed
     from cidjax.interface import LANE_KEEP_AGENT, as_agent
     from cidjax.planning import make_agent, make_planner
     from cidjax.world import env
     from cidjax.world import loop as world_loop
     from cidjax.world import scenarios as world_scenarios
 
-    episodes = list(range(min(settings.episodes, 4)))
+    episodes = list(range(settings.batch_size))  # part 1's batch: its programs are reused
     seeds = [episode_seed(settings.seed, e) for e in episodes]
     scenario = world_scenarios.sample_suite(settings.suite, seeds, world_config)
     keys = jnp.stack([episode_key(settings.seed, e) for e in episodes])
@@ -133,14 +134,14 @@ def profile(settings, planner: str, classifiers, world_config) -> dict[str, floa
 
     def loop_cost(agent, sample_states: bool = False):
         """Run the episodes to their end: (seconds per alive step, alive steps,
-        [(key, agent state, observation)] every 8th alive step when asked)."""
+        [(key, agent state, observation)] of each running episode at every chunk's start
+        when asked)."""
         states = world_loop.start_batch(reset_keys, scenario, agent, world_config)
-        run = world_loop.run_chunk.lower(
-            world_loop.step_keys(keys, 0, n), states, agent, world_config, True, "map"
-        ).compile()
+        first_keys = world_loop.step_keys(keys, 0, n)
+        run, _ = chunk_program(first_keys, states, agent, world_config, settings.batch_mode)
         seconds, alive, samples, step = 0.0, 0, [], 0
         while step < world_config.max_steps:
-            if sample_states and step % 8 == 0:
+            if sample_states:
                 for i in range(len(episodes)):
                     one = jax.tree.map(lambda a, i=i: a[i], states)
                     if not bool(one.world.done):

@@ -47,7 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cidjax.evaluation.sweep import check_sweep, sweep
+    from cidjax.evaluation.sweep import sweep
     from cidjax.plugins import import_plugins
 
     config = load_eval_config(args.config, extra_keys={GRID_KEY: dict})
@@ -68,7 +68,6 @@ def run(args: argparse.Namespace) -> int:
     with user_input():
         base = settings_from_args(evaluate_flags, config)
         executor = executor_from_args(args, config, plugins)
-    check_sweep(base, grid)
     out = Path(args.out or config.get("out", "results/sweep"))
     check_output_dir("--out", str(out))
     result = sweep(base, grid, out, executor=executor, show_progress=not args.quiet)

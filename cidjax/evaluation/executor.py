@@ -28,6 +28,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import os
+import pickle
 import time
 import traceback
 import warnings
@@ -192,12 +193,15 @@ def _import_plugins(plugins: Iterable[str]) -> None:
         import_plugins(list(plugins))
 
 
-def _process_worker(connection: Any, context: WorkerContext, worker: int, core: int | None):
+def _process_worker(connection: Any, context_bytes: bytes, worker: int, core: int | None):
     """A local worker: read tasks from `connection`, answer each with ("ok", TaskResult)
-    or ("error", text); stop on None or when the parent is gone."""
+    or ("error", text); stop on None or when the parent is gone. The context arrives
+    pickled and is read only after `_one_core_environment`: unpickling the classifiers
+    starts JAX's backend, which reads XLA_FLAGS once."""
     _die_with_parent()
     _one_core_environment(core)
     try:
+        context = pickle.loads(context_bytes)
         _import_plugins(context.plugins)
     except BaseException:
         connection.send(("error", traceback.format_exc()))
@@ -242,6 +246,7 @@ class _ProcessPool:
 
         spawn = multiprocessing.get_context("spawn")  # JAX does not survive a fork
         cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        context_bytes = pickle.dumps(context)
         self.workers = workers
         self._connections = []
         self._processes = []
@@ -250,7 +255,7 @@ class _ProcessPool:
             parent_end, child_end = spawn.Pipe()
             process = spawn.Process(
                 target=_process_worker,
-                args=(child_end, context, worker, core),
+                args=(child_end, context_bytes, worker, core),
                 name=f"cidjax-worker-{worker}",
                 daemon=True,
             )
@@ -350,6 +355,8 @@ class _RayWorker:
     """The Ray actor of one worker."""
 
     def __init__(self, context: WorkerContext, worker: int):
+        # XLA_FLAGS came with the actor's runtime_env: `context` was unpickled (and JAX's
+        # backend started) before this runs; this turns the compilation cache on.
         _one_core_environment(None)
         _import_plugins(context.plugins)
         self.context = context

@@ -285,34 +285,6 @@ def chunk_program(
     return program, time.perf_counter() - start
 
 
-def run_planner(
-    name: str,
-    settings: EvalSettings,
-    store: EpisodeStore,
-    world_config: WorldConfig,
-    classifiers,
-    progress: Callable[[int], None] | None = None,
-    keep_trace: Callable[[EpisodeResult], bool] | None = None,
-) -> tuple[list[EpisodeTrace], dict[str, float]]:
-    """Run the pending episodes of planner `name`, appending each batch to `store`.
-
-    Returns the traces that `keep_trace(result)` asked for and timing figures
-    (compile seconds, run seconds).
-    """
-    pending = [e for e in range(settings.episodes) if not store.done(name, e)]
-    _, traces, timing = run_episodes(
-        name,
-        settings,
-        pending,
-        world_config,
-        classifiers,
-        progress=progress,
-        keep_trace=keep_trace,
-        on_batch=lambda results: store.append(r.as_dict() for r in results),
-    )
-    return traces, timing
-
-
 def run_episodes(
     name: str,
     settings: EvalSettings,

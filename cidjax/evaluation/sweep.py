@@ -162,6 +162,7 @@ def sweep_plot_png(result: Mapping[str, Any]) -> bytes:
     settings = list(result["grid"])
     x_name, others = settings[0], settings[1:]
     numeric = all(isinstance(v, int | float) for v in result["grid"][x_name])
+    log_x = numeric and all(v > 0 for v in result["grid"][x_name])
     fig, (ax_c, ax_t) = plt.subplots(1, 2, figsize=(10, 4))
     lines: dict[tuple, list[Mapping[str, Any]]] = {}
     for row in result["rows"]:
@@ -181,9 +182,9 @@ def sweep_plot_png(result: Mapping[str, Any]) -> bytes:
     for ax, ylabel in ((ax_c, "collision rate (95 % CI)"), (ax_t, "travel time of successes (s)")):
         ax.set_xlabel(x_name)
         ax.set_ylabel(ylabel)
-        if numeric:
+        if log_x:
             ax.set_xscale("log", base=2)
-        else:
+        elif not numeric:
             ax.set_xticks(range(len(result["grid"][x_name])), result["grid"][x_name])
         ax.grid(alpha=0.3)
     ax_c.legend(fontsize=8)

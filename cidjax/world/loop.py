@@ -98,10 +98,12 @@ def start_episode(
 ) -> EpisodeState:
     """Reset the world with `key` and the agent for its road (unbatched)."""
     world = env.reset(key, scenario, config)
-    return EpisodeState(
-        world=world,
-        agent=agent.init(world.road, jax.random.fold_in(key, AGENT_INIT_SALT)),
-    )
+    return EpisodeState(world=world, agent=init_agent(key, world, agent))
+
+
+def init_agent(key: jax.Array, world: WorldState, agent: AgentProtocol) -> Any:
+    """The agent's state at the start of the episode reset with `key` into `world`."""
+    return agent.init(world.road, jax.random.fold_in(key, AGENT_INIT_SALT))
 
 
 def step_episode(
@@ -344,9 +346,7 @@ def _reset_batch(keys: jax.Array, scenarios: ScenarioParams, config: WorldConfig
 
 @jax.jit
 def _init_agents(keys: jax.Array, worlds: WorldState, agent: AgentProtocol) -> Any:
-    return jax.vmap(lambda k, w: agent.init(w.road, jax.random.fold_in(k, AGENT_INIT_SALT)))(
-        keys, worlds
-    )
+    return jax.vmap(functools.partial(init_agent, agent=agent))(keys, worlds)
 
 
 def start_batch(

@@ -33,7 +33,7 @@ def test_every_search_planner_drives_a_short_episode_in_one_program():
         results, traces, timing = run_episodes(
             name, settings, [0], WORLD, classifiers, keep_trace=lambda r: True
         )
-        compiles.setdefault(name, timing["compile_s"])
+        compiles.setdefault(name, []).append(timing["compile_s"])
         (result,), (trace,) = results, traces
         record = trace.record
         alive_steps = result.decisions
@@ -51,5 +51,6 @@ def test_every_search_planner_drives_a_short_episode_in_one_program():
             assert dataclasses.replace(result, **same) == runs[name]
         runs[name] = result
     # The first planner compiled the loop; the other three (and the rerun) reused it.
-    assert compiles["cid"] > 0
-    assert [compiles[p] for p in FAMILY[1:]] == [0.0, 0.0, 0.0]
+    assert compiles["cid"][0] > 0
+    assert [compiles[p] for p in FAMILY[1:]] == [[0.0], [0.0], [0.0]]
+    assert compiles["cid"][1] == 0.0

@@ -152,15 +152,13 @@ def test_episode_gif_with_beliefs(tmp_path):
     from PIL import Image
 
     from cidjax.evaluation.animate import beliefs, gif_name, write_episode_gifs
-    from cidjax.evaluation.runner import run_planner
-    from cidjax.evaluation.store import EpisodeStore
+    from cidjax.evaluation.runner import run_episodes
     from cidjax.inference import load_default_classifiers
     from cidjax.world import render
 
     settings = _settings(tmp_path, planners=("reactive",), episodes=1, batch_size=2)
-    store = EpisodeStore(tmp_path, {"episodes": 1, "planners": ["reactive"]})
-    traces, _ = run_planner(
-        "reactive", settings, store, TINY_WORLD, load_default_classifiers(),
+    _, traces, _ = run_episodes(
+        "reactive", settings, [0], TINY_WORLD, load_default_classifiers(),
         keep_trace=lambda result: True,
     )  # fmt: skip
     assert len(traces) == 1

@@ -93,7 +93,7 @@ def test_a_two_worker_ray_run_gives_the_serial_records(serial_run, tmp_path):
     assert _records(tmp_path) == _records(serial_run)
 
 
-def test_a_failing_worker_names_the_cause_and_keeps_what_finished(tmp_path):
+def test_a_failing_worker_names_the_cause(tmp_path):
     with pytest.raises(RuntimeError, match=r"(?s)worker 0 failed .*no file .*missing_plugin\.py"):
         evaluate(
             _settings(tmp_path, 1),
