@@ -76,17 +76,29 @@ def directed_boxes_overlap(
     width2,
     tolerance=TOUCH_TOLERANCE,
 ) -> jax.Array:
-    """`boxes_overlap` with each heading given as its (cos, sin) pair. Broadcasts."""
+    """`boxes_overlap` with each heading given as its unit (cos, sin) pair. Broadcasts.
+
+    On a box's own axes its half-extents are its half length and half width, and the
+    other box's follow from the cosine and sine of the relative heading alone, so the
+    four axes cost two products of directions instead of sixteen (the collision test
+    is the hottest part of CID's leaf value).
+    """
     c1, s1 = direction1
     c2, s2 = direction2
     dx, dy = x2 - x1, y2 - y1
-    axes = ((c1, s1), (-s1, c1), (c2, s2), (-s2, c2))
+    cos_rel = jnp.abs(c1 * c2 + s1 * s2)
+    sin_rel = jnp.abs(s1 * c2 - c1 * s2)
+    half_l1, half_w1 = 0.5 * length1, 0.5 * width1
+    half_l2, half_w2 = 0.5 * length2, 0.5 * width2
+    axes = (
+        (c1 * dx + s1 * dy, half_l1 + half_l2 * cos_rel + half_w2 * sin_rel),
+        (c1 * dy - s1 * dx, half_w1 + half_l2 * sin_rel + half_w2 * cos_rel),
+        (c2 * dx + s2 * dy, half_l2 + half_l1 * cos_rel + half_w1 * sin_rel),
+        (c2 * dy - s2 * dx, half_w2 + half_l1 * sin_rel + half_w1 * cos_rel),
+    )
     separated = jnp.zeros(jnp.broadcast_shapes(jnp.shape(dx), jnp.shape(c1), jnp.shape(c2)), bool)
-    for ax, ay in axes:
-        r1 = 0.5 * length1 * jnp.abs(ax * c1 + ay * s1) + 0.5 * width1 * jnp.abs(-ax * s1 + ay * c1)
-        r2 = 0.5 * length2 * jnp.abs(ax * c2 + ay * s2) + 0.5 * width2 * jnp.abs(-ax * s2 + ay * c2)
-        distance = jnp.abs(ax * dx + ay * dy)
-        separated = separated | (distance >= r1 + r2 - tolerance)
+    for distance, reach in axes:
+        separated = separated | (jnp.abs(distance) >= reach - tolerance)
     return ~separated
 
 

@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 
 from cidjax.despot.base import Model, Params, SearchParams, State, search_discount
+from cidjax.despot.lockstep import any_search
 from cidjax.despot.tree import take_state
 
 _POLICY_KEY_SALT = 0x0D5EED
@@ -143,8 +144,16 @@ def rollout_values(
         # so far goes to its entry (lanes of an earlier compaction's padding add 0).
         ended = t >= stop
         if model.leaf_value is not None:
-            leaf = jax.vmap(model.leaf_value, in_axes=(None, 0))(model_params, s)
-            value = value + jnp.where(alive & ended, disc * leaf, 0.0)
+            # Only when some rollout of this width was cut: usually all are cut together
+            # in the first width, and the narrower widths hold padding only.
+            cut = alive & ended
+            leaf = jax.lax.cond(
+                any_search(params, jnp.any(cut)),
+                lambda s: jax.vmap(model.leaf_value, in_axes=(None, 0))(model_params, s),
+                lambda s, width=cut.shape: jnp.zeros(width, jnp.float32),
+                s,
+            )
+            value = value + jnp.where(cut, disc * leaf, 0.0)
         total = total.at[lanes].add(value)
         if i + 1 == len(widths):
             break

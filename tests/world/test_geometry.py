@@ -49,3 +49,40 @@ def test_pairwise_masks_invalid_and_self():
     expected = np.zeros((4, 4), bool)
     expected[0, 1] = expected[1, 0] = True
     np.testing.assert_array_equal(hits, expected)
+
+
+def _reference_overlap(x1, y1, h1, l1, w1, x2, y2, h2, l2, w2):
+    """The textbook separating-axis test in float64: both boxes projected on all four
+    axes, and the smallest (overlap - reach) margin, for comparison away from touching."""
+    corners = []
+    for x, y, h, length, width in ((x1, y1, h1, l1, w1), (x2, y2, h2, l2, w2)):
+        x, y, h, length, width = np.broadcast_arrays(x, y, h, length, width)
+        c, s = np.cos(h), np.sin(h)
+        signs = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]])
+        local = signs * np.stack([0.5 * length, 0.5 * width], -1)[..., None, :]  # [n, 4, 2]
+        world_x = x[..., None] + c[..., None] * local[..., 0] - s[..., None] * local[..., 1]
+        world_y = y[..., None] + s[..., None] * local[..., 0] + c[..., None] * local[..., 1]
+        corners.append(np.stack([world_x, world_y], -1))
+    gaps = []
+    for h in (h1, h2):
+        for ax in (np.stack([np.cos(h), np.sin(h)], -1), np.stack([-np.sin(h), np.cos(h)], -1)):
+            p1 = np.einsum("...kj,...j->...k", corners[0], ax)
+            p2 = np.einsum("...kj,...j->...k", corners[1], ax)
+            gaps.append(np.maximum(p1.min(-1) - p2.max(-1), p2.min(-1) - p1.max(-1)))
+    gap = np.max(gaps, axis=0)  # > 0: separated on some axis
+    return gap < 0, np.abs(gap)
+
+
+def test_overlap_matches_the_textbook_separating_axis_test():
+    rng = np.random.default_rng(0)
+    n = 20_000
+    h1, h2 = rng.uniform(-np.pi, np.pi, (2, n))
+    x2, y2 = rng.uniform(-6.0, 6.0, (2, n))
+    l1, l2 = rng.uniform(3.0, 6.0, (2, n))
+    w1, w2 = rng.uniform(1.5, 2.5, (2, n))
+    expected, margin = _reference_overlap(0.0, 0.0, h1, l1, w1, x2, y2, h2, l2, w2)
+    h1_32, h2_32 = jnp.asarray(h1, jnp.float32), jnp.asarray(h2, jnp.float32)
+    got = np.asarray(boxes_overlap(0.0, 0.0, h1_32, l1, w1, x2, y2, h2_32, l2, w2))
+    clear = margin > 1e-3  # float32 and the touch tolerance decide the near-touching ones
+    assert 0.2 < expected[clear].mean() < 0.8  # both outcomes are well represented
+    np.testing.assert_array_equal(got[clear], expected[clear])
