@@ -151,7 +151,9 @@ class RewardConfig:
     """The reward (paper IV-B-5) and the route-aware lane term (a cidjax choice).
 
     lane_weight, speed_weight, collision_weight: reward weights; collision_distance: m, d
-    in -1000 max((4 - d)^2, 1). The lane term has its full weight within
+    in -1000 max((4 - d)^2, 1). collision_margin: m the planner's ego box grows by on
+    every side in its collision test (room for the model's error against the world;
+    0 is the world's own test). The lane term has its full weight within
     route_lane_distance m of the goal and route_lane_factor (in [0, 1]) times it farther
     away; route_lane_factor = 1 is the paper's reward read literally.
     """
@@ -160,11 +162,13 @@ class RewardConfig:
     speed_weight: float = 20.0
     collision_weight: float = 1000.0
     collision_distance: float = 4.0
+    collision_margin: float = 0.0
     route_lane_distance: float = 150.0
     route_lane_factor: float = 1.0
 
     def __post_init__(self) -> None:
         _check("RewardConfig", {"collision_distance": self.collision_distance}, "positive")
+        _check("RewardConfig", {"collision_margin": self.collision_margin}, "non-negative")
         if not 0.0 <= self.route_lane_factor <= 1.0:
             raise ValueError(
                 f"RewardConfig.route_lane_factor must be in [0, 1], got {self.route_lane_factor!r}"
@@ -326,6 +330,7 @@ FLAT_SETTINGS: dict[str, tuple[str | None, str]] = {
     "speed_weight": ("reward", "speed_weight"),
     "collision_weight": ("reward", "collision_weight"),
     "collision_distance": ("reward", "collision_distance"),
+    "collision_margin": ("reward", "collision_margin"),
     "route_lane_distance": ("reward", "route_lane_distance"),
     "route_lane_factor": ("reward", "route_lane_factor"),
     # importance proposal

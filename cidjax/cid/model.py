@@ -326,7 +326,7 @@ def reward(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple[jax.A
     lane = lane_term(config, road, state.x[0], state.y[0])
     v_max = road.speed_limit
     speed_term = config.reward.speed_weight * (state.speed[0] - v_max) / v_max
-    hit, distance = collisions(params, state)
+    hit, distance = collisions(config, params, state)
     collision_term = -config.reward.collision_weight * collision_penalty(config, hit, distance)
     return lane + speed_term + collision_term, jnp.any(hit)
 
@@ -349,14 +349,19 @@ def arrival_lane_value(config: CIDConfig, params: CIDParams, state: CIDState) ->
     return lane * discounted
 
 
-def collisions(params: CIDParams, state: CIDState) -> tuple[jax.Array, jax.Array]:
+def collisions(
+    config: CIDConfig, params: CIDParams, state: CIDState
+) -> tuple[jax.Array, jax.Array]:
     """bool[V] ego-exo overlap and f32[V] centre distance m (`ego_overlaps` of `state`)."""
-    return ego_overlaps(params, state.x, state.y, state.lat_speed, state.speed)
+    return ego_overlaps(config, params, state.x, state.y, state.lat_speed, state.speed)
 
 
-def ego_overlaps(params: CIDParams, x, y, lat_speed, speed) -> tuple[jax.Array, jax.Array]:
+def ego_overlaps(
+    config: CIDConfig, params: CIDParams, x, y, lat_speed, speed
+) -> tuple[jax.Array, jax.Array]:
     """Which valid exo-vehicles overlap the ego (bool[..., V]) and their centre distance
-    (f32[..., V] m), for poses and speeds f32[..., V] with the ego at index 0.
+    (f32[..., V] m), for poses and speeds f32[..., V] with the ego at index 0. The ego's
+    box is `config.reward.collision_margin` m larger on every side.
 
     The world's test (`cidjax.geometry.directed_boxes_overlap`): rectangles
     oriented along each vehicle's velocity (`velocity_direction`). Axis-aligned boxes
@@ -365,12 +370,13 @@ def ego_overlaps(params: CIDParams, x, y, lat_speed, speed) -> tuple[jax.Array, 
     counted as a collision.
     """
     cos, sin = geometry.velocity_direction(lat_speed, speed)
+    margin = 2.0 * config.reward.collision_margin
     hit = geometry.directed_boxes_overlap(
         x[..., :1],
         y[..., :1],
         (cos[..., :1], sin[..., :1]),
-        params.length[0],
-        params.width[0],
+        params.length[0] + margin,
+        params.width[0] + margin,
         x,
         y,
         (cos, sin),
@@ -577,7 +583,7 @@ def lane_change_conflict(
     x = state.x + state.speed * t
     x = x.at[:, 0].set(ego_x)
     speed = jnp.broadcast_to(state.speed, x.shape).at[:, 0].set(ego_speed)
-    hit, distance = ego_overlaps(params, x, y, lat_speed, speed)
+    hit, distance = ego_overlaps(config, params, x, y, lat_speed, speed)
     hit = hit & ((lane == target) | (state.target_lane == target))
     penalty = collision_penalty(config, hit, distance)
     any_hit = jnp.any(hit, -1)

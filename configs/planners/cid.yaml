@@ -49,6 +49,8 @@ lane_weight: 100.0
 speed_weight: 20.0
 collision_weight: 1000.0
 collision_distance: 4.0
+collision_margin: 0.5   # m on every side of the ego's box in the planner's collision test:
+                        # room for the model's error (normal episode 76, docs/cid.md)
 # route-aware lane term (docs/cid.md, "Route-aware lane term"): full weight within 150 m of
 # the goal, 5 % farther away; route_lane_factor: 1.0 is the paper's reward read literally
 route_lane_distance: 150.0   # m before the goal (the world's mandatory_distance)

@@ -134,9 +134,20 @@ def test_collisions_use_oriented_boxes_like_the_world():
     inputs = scene([(50.0, 1.5, 10.0), (54.3, 5.25, 10.0)], speed_limit=12.0)
     params, root = _root(inputs)
     root = root.replace(lat_speed=root.lat_speed.at[0].set(2.0), y=root.y.at[0].set(3.3))
-    hit, _ = model.collisions(params, root)
+    exact = with_settings(CFG, dict(collision_margin=0.0))
+    hit, _ = model.collisions(exact, params, root)
     assert bool(hit[1])
-    assert not bool(model.collisions(params, root.replace(lat_speed=root.lat_speed * 0.0))[0][1])
+    straight = root.replace(lat_speed=root.lat_speed * 0.0)
+    assert not bool(model.collisions(exact, params, straight)[0][1])
+
+
+def test_the_collision_margin_grows_the_ego_box():
+    """A near miss by 0.3 m is a hit with a 0.5 m margin and not without one."""
+    inputs = scene([(50.0, 1.5, 10.0), (54.8, 1.5, 10.0)], speed_limit=12.0)  # 0.3 m gap
+    params, root = _root(inputs)
+    for margin, expected in ((0.0, False), (0.2, False), (0.5, True)):
+        cfg = with_settings(CFG, dict(collision_margin=margin))
+        assert bool(model.collisions(cfg, params, root)[0][1]) is expected
 
 
 def test_lane_change_conflict_scores_the_first_overlap():
@@ -161,7 +172,7 @@ def test_lane_change_conflict_scores_the_first_overlap():
         state = changing.replace(
             y=changing.y.at[0].set(y), lat_speed=changing.lat_speed.at[0].set(vy)
         )
-        hit, d = model.collisions(params, state)
+        hit, d = model.collisions(cfg, params, state)
         if bool(hit[1]):
             expected = -1000.0 * max((4.0 - float(d[1])) ** 2, 1.0) * cfg.discount ** (j - 1)
             break
