@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
+
+from cidjax.io import atomic_write_text
 
 ROOT = Path(__file__).resolve().parent.parent
 SUITES = ("adversarial", "normal")
@@ -96,9 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         return 0
     if new != readme:
-        with tempfile.NamedTemporaryFile("w", dir=args.readme.parent, delete=False) as f:
-            f.write(new)
-        os.replace(f.name, args.readme)
+        atomic_write_text(args.readme, new)
     return 0
 
 
