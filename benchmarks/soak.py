@@ -11,7 +11,9 @@ Three parts, each batched and jitted once:
    random valid observations and beliefs (1-3 lanes, up to 8 exo-vehicles, some slots
    absent, Dirichlet beliefs; `random_inputs`). Every output is checked: the action
    legal for the road, the command and every info array finite (bounds of legal
-   actions), the root bounds ordered.
+   actions), the root bounds ordered unless regularisation pruned the root (its upper
+   bound is then the default policy's value, and DESPOT's backup may raise the lower
+   bound above it; the figures count those roots).
 3. Capacity: `--capacity-decisions` decisions of the same planner with a tree of
    `--capacity-nodes` belief nodes, so that the search runs out of nodes: the search's
    `capacity_exhausted` flag must be set (in at least one search; the figures count
@@ -336,12 +338,15 @@ def check_decisions(out: Any, monitor: Monitor, where: str, margin: float) -> di
     for name in ("q_lower", "q_upper"):
         finite = np.isfinite(info[name]) | ~legal | ~expanded[:, None]
         monitor.check(bool(finite.all()), f"{where}: non-finite {name} of a legal action")
-    for name in ("root_lower", "root_upper", "target_speed", "weight_sum"):
+    for name in ("target_speed", "weight_sum"):
+        monitor.check(bool(np.all(np.isfinite(info[name]))), f"{where}: non-finite {name}")
+    for name in ("root_lower", "root_upper", "root_default"):
         monitor.check(bool(np.all(np.isfinite(info[name]))), f"{where}: non-finite {name}")
     tol = 1e-3 * (1.0 + np.abs(info["root_upper"]))
+    pruned = info["root_upper"] == info["root_default"]
     monitor.check(
-        bool(np.all(info["root_lower"] <= info["root_upper"] + tol)),
-        f"{where}: root lower bound above the upper bound",
+        bool(np.all((info["root_lower"] <= info["root_upper"] + tol) | pruned)),
+        f"{where}: root lower bound above the upper bound of a root not pruned",
     )
     best = np.argmax(np.where(legal, info["q_lower"], -np.inf), axis=1).astype(np.int32)
     expected = np.asarray(
@@ -353,6 +358,8 @@ def check_decisions(out: Any, monitor: Monitor, where: str, margin: float) -> di
         "capacity_exhausted": int(exhausted.sum()),
         "root_expanded": int(expanded.sum()),
         "best_by_bounds": int(np.sum(expanded & (expected == action))),
+        "root_pruned": int(np.sum(expanded & pruned)),
+        "pruned_lower_above_upper": int(np.sum(pruned & (info["root_lower"] > info["root_upper"]))),
     }
 
 
@@ -377,7 +384,15 @@ def cid_soak(
     base = jax.random.fold_in(jax.random.PRNGKey(seed), 7 if capacity_nodes is None else 11)
     where = "cid" if capacity_nodes is None else f"cid ({capacity_nodes} nodes)"
     counts = dict.fromkeys(
-        ("decisions", "capacity_exhausted", "root_expanded", "best_by_bounds"), 0
+        (
+            "decisions",
+            "capacity_exhausted",
+            "root_expanded",
+            "best_by_bounds",
+            "root_pruned",
+            "pruned_lower_above_upper",
+        ),
+        0,
     )
     actions = np.zeros(3, np.int64)
     t0 = time.perf_counter()

@@ -220,7 +220,9 @@ def test_planner_chooses_a_legal_action_with_ordered_bounds(act, roots, root_wei
     tol = 1e-3 * (1.0 + np.abs(q_upper))
     assert np.all(q_lower[legal] <= q_upper[legal] + tol[legal]), (q_lower, q_upper)
     assert np.all(np.isfinite(q_lower[legal]))
-    assert float(info["root_lower"]) <= float(info["root_upper"]) + 1e-3 * (
+    # Ordered, unless regularisation pruned the root (its upper is then the default value).
+    pruned = float(info["root_upper"]) == float(info["root_default"])
+    assert pruned or float(info["root_lower"]) <= float(info["root_upper"]) + 1e-3 * (
         1.0 + abs(float(info["root_upper"]))
     )
     assert np.isfinite(float(command.speed_value)) and float(command.speed_value) >= 0.0

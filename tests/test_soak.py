@@ -81,6 +81,7 @@ def test_the_checks_catch_garbage(soak):
         "q_upper": np.ones((2, 3)),
         "root_lower": np.zeros(2),
         "root_upper": np.ones(2),
+        "root_default": np.zeros(2),
         "target_speed": np.ones(2),
         "weight_sum": np.ones(2),
         "capacity_exhausted": np.array([True, False]),
@@ -91,3 +92,36 @@ def test_the_checks_catch_garbage(soak):
     assert any("illegal" in f for f in monitor.failures)
     assert any("non-finite q_lower" in f for f in monitor.failures)
     assert counts["capacity_exhausted"] == 1 and counts["root_expanded"] == 2
+
+
+def test_lower_above_upper_fails_only_for_a_root_not_pruned(soak):
+    """Regularisation may leave a pruned root (upper == default value) with its lower bound
+    above the upper; any other root with lower > upper is a failure."""
+    from cidjax.interface import EgoCommand
+
+    def check(root_default):
+        monitor = soak.Monitor()
+        info = {
+            "action": np.array([0, 0]),
+            "q_lower": np.zeros((2, 3)),
+            "q_upper": np.ones((2, 3)),
+            "root_lower": np.array([2.0, 0.0]),
+            "root_upper": np.array([1.0, 1.0]),
+            "root_default": np.asarray(root_default),
+            "target_speed": np.ones(2),
+            "weight_sum": np.ones(2),
+            "capacity_exhausted": np.array([False, False]),
+            "num_expansions": np.array([3, 3]),
+        }
+        legal = np.ones((2, 3), bool)
+        counts = soak.check_decisions(
+            (EgoCommand.lane(np.array([0, 0])), info, legal), monitor, "t", 2.0
+        )
+        return monitor.failures, counts
+
+    failures, counts = check([0.0, 0.0])
+    assert any("lower bound above the upper bound" in f for f in failures)
+    assert counts["root_pruned"] == 0
+    failures, counts = check([1.0, 0.0])
+    assert failures == []
+    assert counts["root_pruned"] == 1 and counts["pruned_lower_above_upper"] == 1

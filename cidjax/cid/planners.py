@@ -135,6 +135,7 @@ class CIDPlanner:
     True (the program holds the proposal path; the traced flag chooses it).
 
     `info`: action, q_lower/q_upper f32[3] (root action bounds), root_lower, root_upper,
+    root_default (`SearchOutput`: a pruned root may have root_lower > root_upper),
     num_trials, num_nodes, num_expansions, max_depth_reached, capacity_exhausted,
     target_speed (m/s), weight_sum (root scenario weights' sum; 1 in expectation).
     `batch_axis`: the vmap axis name when `act` runs vmapped over a batch of decisions;
@@ -212,6 +213,7 @@ class CIDPlanner:
             "q_upper": out.q_upper,
             "root_lower": out.root_lower,
             "root_upper": out.root_upper,
+            "root_default": out.root_default,
             "num_trials": out.num_trials,
             "num_nodes": out.num_nodes,
             "num_expansions": out.num_expansions,

@@ -307,6 +307,12 @@ class SearchOutput:
     action: int32[] DESPOT's choice: the action with the best lower bound (or the default
         policy's first action when that is better).
     root_lower, root_upper: f32[] bounds on the root value (regularised, per unit weight).
+        root_lower <= root_upper, except after regularisation pruned the root: DESPOT's
+        ExploitBlockers then sets both to `root_default`, and a later backup may raise
+        root_lower above it (C++ DESPOT's Update does the same; the action is chosen by
+        the root's action bounds, which stay ordered).
+    root_default: f32[] value of the default policy at the root (DESPOT's default move,
+        the root's first lower bound); root_upper == root_default marks a pruned root.
     q_lower, q_upper: f32[A] bounds of the root's action nodes (-inf for illegal actions).
     num_trials: int32[] trials run; num_nodes: int32[] belief nodes used (root included).
     num_expansions: int32[] expanded belief nodes; max_depth_reached: int32[] deepest node
@@ -318,6 +324,7 @@ class SearchOutput:
     action: Array
     root_lower: Array
     root_upper: Array
+    root_default: Array
     q_lower: Array
     q_upper: Array
     num_trials: Array

@@ -310,6 +310,7 @@ def search_output(model: Model, s: SearchState) -> SearchOutput:
         action=action.astype(jnp.int32),
         root_lower=tree.lower[_ROOT],
         root_upper=tree.upper[_ROOT],
+        root_default=tree.default_value[_ROOT],
         q_lower=q_lower,
         q_upper=tree.q_upper[_ROOT],
         num_trials=s.num_trials,

@@ -85,6 +85,7 @@ def test_search_is_the_reference_despot(name, k, trials, sim_len, seed, lam):
     close = dict(rel=1e-4, abs=1e-4)
     assert float(out.root_lower) == pytest.approx(ref.root.lower, **close)
     assert float(out.root_upper) == pytest.approx(ref.root.upper, **close)
+    assert float(out.root_default) == pytest.approx(ref.root.default, **close)
     q_lower, q_upper = ref.q_bounds()
     np.testing.assert_allclose(np.asarray(out.q_lower), q_lower, rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(np.asarray(out.q_upper), q_upper, rtol=1e-4, atol=1e-4)
