@@ -57,7 +57,18 @@ class EgoConfig:
 
 @dataclasses.dataclass(frozen=True)
 class NormalConfig:
-    """NORMAL drivers: IDM car following + MOBIL lane changes (ranges per vehicle)."""
+    """NORMAL drivers: IDM car following + MOBIL lane changes (ranges per vehicle).
+
+    The human-variability keys (`cidjax.world.drivers.human`; zero magnitudes turn it off,
+    as in default.yaml, and every exo-vehicle gets it when on, erratic ones included):
+    `accel_noise_std` m/s^2 (range per driver) and `accel_noise_tau` s, the
+    Ornstein-Uhlenbeck acceleration noise; `lane_bias_scale` m, the Laplace scale of a
+    per-driver offset from the lane centre; `wander_std` m (range per driver) and
+    `wander_tau` s, the in-lane wander; `max_lane_offset` m, the cap on bias + wander;
+    `shy_clearance` m, the lateral clearance an offset keeps from a vehicle beside
+    (`shy_distance` m longitudinally); `hesitation_prob`, `hesitation_s` s and
+    `hesitation_at` (fraction of the profile), the pauses of MOBIL lane changes.
+    """
 
     desired_speed_factor: Range
     time_headway: Range
@@ -75,6 +86,27 @@ class NormalConfig:
     max_decel: float
     mandatory_distance: float
     path_margin: float
+    accel_noise_std: Range
+    accel_noise_tau: float
+    lane_bias_scale: float
+    wander_std: Range
+    wander_tau: float
+    max_lane_offset: float
+    shy_clearance: float
+    shy_distance: float
+    hesitation_prob: float
+    hesitation_s: Range
+    hesitation_at: Range
+
+    @property
+    def human(self) -> bool:
+        """Whether the human variability is on (any of its magnitudes is nonzero)."""
+        return bool(
+            self.accel_noise_std[1] > 0
+            or self.lane_bias_scale > 0
+            or self.wander_std[1] > 0
+            or self.hesitation_prob > 0
+        )
 
 
 @dataclasses.dataclass(frozen=True)

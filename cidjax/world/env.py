@@ -29,7 +29,7 @@ from cidjax.interface import EgoCommand, Observation
 from cidjax.types import Intent, Style, is_lat_erratic, is_lon_erratic
 from cidjax.world import ego as ego_lib
 from cidjax.world.config import WorldConfig
-from cidjax.world.drivers import erratic, lateral, mobil
+from cidjax.world.drivers import erratic, human, lateral, mobil
 from cidjax.world.drivers.idm import idm_acceleration
 from cidjax.world.types import (
     DriverParams,
@@ -41,6 +41,10 @@ from cidjax.world.types import (
 
 EGO_INTENT_THRESHOLD = 0.25
 """m: the ego's intent is a lane change while its target centre is farther than this."""
+
+HUMAN_SALT = 0x4855
+"""`jax.random.fold_in` data of the human-variability keys (`drivers.human`): folded into
+existing keys, so that the draws of the world without it are unchanged."""
 
 
 def _uniform(key, shape, bounds) -> jax.Array:
@@ -80,6 +84,11 @@ def sample_driver_params(key, scenario: ScenarioParams, config: WorldConfig) -> 
     }
     sampled_speed = _uniform(keys[0], shape, n.desired_speed_factor) * scenario.road.speed_limit
     desired = jnp.where(jnp.isfinite(scenario.desired_speed), scenario.desired_speed, sampled_speed)
+    if n.human:
+        values |= human.sample_params(jax.random.fold_in(key, HUMAN_SALT), shape, n)
+    else:
+        zeros = jnp.zeros(shape, jnp.float32)
+        values |= {"lane_bias": zeros, "wander_std": zeros, "accel_noise_std": zeros}
     return DriverParams(desired_speed=desired, intensity=scenario.intensity, **values)
 
 
@@ -97,6 +106,11 @@ def reset(key: jax.Array, scenario: ScenarioParams, config: WorldConfig) -> Worl
     centre = rd.lane_center_y(road, lane)
     mode, timer, target = erratic.next_maneuver(k_man, params, config.lon_erratic)
     zeros = jnp.zeros(shape, f32)
+    wander, noise = zeros, zeros
+    if config.normal.human:
+        k_wander, k_noise = (jax.random.fold_in(k_man, HUMAN_SALT + i) for i in range(2))
+        wander = human.stationary_draw(k_wander, params.wander_std)
+        noise = human.stationary_draw(k_noise, params.accel_noise_std)
     return WorldState(
         road=road,
         time_s=f32(0.0),
@@ -127,6 +141,11 @@ def reset(key: jax.Array, scenario: ScenarioParams, config: WorldConfig) -> Worl
         err_mode=mode,
         err_timer=timer,
         err_target_speed=target,
+        lat_wander=wander,
+        lat_offset=zeros,
+        accel_noise=noise,
+        lc_pause_at=jnp.full(shape, jnp.inf, f32),
+        lc_pause_left=zeros,
         ego_target_lane=lane[0],
         collided=jnp.zeros(shape, bool),
         outcome=jnp.int32(Outcome.RUNNING),
@@ -229,6 +248,14 @@ def _lane_decisions(key, state: WorldState, style, config: WorldConfig) -> World
     start_e = start_e & ~start_m
     start = start_m | start_e
     new_lane = jnp.where(start_m, lane_m, lane_e)
+    if n.human:
+        pause_at, pause_left = human.hesitation_plan(
+            jax.random.fold_in(key, HUMAN_SALT), start_m, params.lc_duration, n
+        )
+        state = state.replace(
+            lc_pause_at=jnp.where(start, pause_at, state.lc_pause_at),
+            lc_pause_left=jnp.where(start, pause_left, state.lc_pause_left),
+        )
     return state.replace(
         lc_from_y=jnp.where(start, state.lc_to_y, state.lc_from_y),
         lc_to_y=jnp.where(start, rd.lane_center_y(road, new_lane), state.lc_to_y),
@@ -244,12 +271,16 @@ def _lane_decisions(key, state: WorldState, style, config: WorldConfig) -> World
     )
 
 
-def _substep(state: WorldState, fresh, plan: ego_lib.EgoPlan, tau, style, config: WorldConfig):
+def _substep(
+    state: WorldState, fresh, plan: ego_lib.EgoPlan, tau, hkey, style, config: WorldConfig
+):
     """Advance every vehicle by one sub-step; returns (state, collided bool[V]).
 
     `fresh` = (mode, duration, target) of the manoeuvre an erratic driver starts when its
     current one runs out (drawn once per step: a manoeuvre lasts longer than a step).
+    `hkey` keys the human variability's noise of this sub-step (None when it is off).
     """
+    is_human = config.normal.human
     dt = config.dt
     road = state.road
     params = state.driver
@@ -286,14 +317,29 @@ def _substep(state: WorldState, fresh, plan: ego_lib.EgoPlan, tau, style, config
         comfort_decel=params.lon_brake,
         delta=n.idm_delta,
     )
-    accel = jnp.where(lon_err, jnp.minimum(a_err, a_emergency), a_idm)
+    if is_human:
+        k_noise, k_wander = (jax.random.fold_in(hkey, i) for i in range(2))
+        accel_noise = human.ou_step(
+            state.accel_noise, params.accel_noise_std, n.accel_noise_tau, dt, k_noise
+        )
+        kick = accel_noise * human.noise_fade(speed)
+        accel = jnp.where(lon_err, jnp.minimum(a_err + kick, a_emergency), a_idm + kick)
+    else:
+        accel_noise = state.accel_noise
+        accel = jnp.where(lon_err, jnp.minimum(a_err, a_emergency), a_idm)
     accel = jnp.maximum(accel, -n.max_decel)
     new_speed = jnp.maximum(speed + accel * dt, 0.0)
     new_x = x + 0.5 * (speed + new_speed) * dt
 
     # Lateral: lane-change profile (+ abort / completion) and in-lane oscillation.
     active = state.lc_active
-    elapsed = state.lc_elapsed + jnp.where(active, dt, 0.0)
+    pause_left = state.lc_pause_left
+    if is_human:  # a hesitating lane change holds its profile while the pause lasts
+        pausing = active & (state.lc_elapsed >= state.lc_pause_at) & (pause_left > 0.0)
+        elapsed = state.lc_elapsed + jnp.where(active & ~pausing, dt, 0.0)
+        pause_left = jnp.where(pausing, pause_left - dt, pause_left)
+    else:
+        elapsed = state.lc_elapsed + jnp.where(active, dt, 0.0)
     abort = active & (elapsed >= state.lc_abort_at)
     y_abort, _ = lateral.lane_change_reference(
         state.lc_from_y, state.lc_to_y, elapsed, state.lc_duration, active
@@ -310,12 +356,34 @@ def _substep(state: WorldState, fresh, plan: ego_lib.EgoPlan, tau, style, config
     phase = state.osc_phase + 2.0 * jnp.pi * params.osc_frequency * dt
     amplitude = jnp.where(lat_err, params.osc_amplitude * params.intensity, 0.0)
     offset, offset_rate = lateral.oscillation(amplitude, params.osc_frequency, phase)
+    if is_human:
+        wander = human.ou_step(state.lat_wander, params.wander_std, n.wander_tau, dt, k_wander)
+        lo, hi = human.offset_bounds(
+            x,
+            y,
+            state.length,
+            state.width,
+            valid,
+            y_ref + offset,
+            road.num_lanes * road.lane_width,
+            n,
+        )
+        # Laterally erratic drivers weave by their own rule instead (their fast changes
+        # already overshoot the lane centre; an offset toward the edge would add to it).
+        target = jnp.where(lat_err, 0.0, jnp.clip(params.lane_bias + wander, lo, hi))
+        lat_offset, lat_offset_rate = human.follow_offset(state.lat_offset, target, speed, dt)
+        offset = offset + lat_offset
+        offset_rate = offset_rate + lat_offset_rate
+    else:
+        wander, lat_offset = state.lat_wander, state.lat_offset
     omega = jnp.where(lat_err, params.err_lat_omega, params.lat_omega)
     max_lat = jnp.where(lat_err, config.lat_erratic.max_lat_accel, n.max_lat_accel)
     lat_accel = lateral.track(
         y, state.lat_speed, y_ref + offset, v_ref + offset_rate, omega, max_lat
     )
     slip = MAX_SLIP_SLOPE * new_speed
+    if is_human:
+        slip = jnp.where(active | lat_err, slip, human.KEEP_SLIP_SLOPE * new_speed)
     lat_speed = jnp.clip(state.lat_speed + lat_accel * dt, -slip, slip)
     lat_accel = (lat_speed - state.lat_speed) / dt
     new_y = y + 0.5 * (state.lat_speed + lat_speed) * dt
@@ -354,6 +422,10 @@ def _substep(state: WorldState, fresh, plan: ego_lib.EgoPlan, tau, style, config
         err_mode=mode,
         err_timer=timer,
         err_target_speed=target,
+        lat_wander=wander,
+        lat_offset=lat_offset,
+        accel_noise=accel_noise,
+        lc_pause_left=pause_left,
     )
     overlaps = pairwise_overlaps(
         new_state.x, new_state.y, new_state.heading, state.length, state.width, still
@@ -372,14 +444,18 @@ def _advance(key, state: WorldState, command: EgoCommand, config: WorldConfig):
     state = state.replace(style=style, ego_target_lane=plan.target_lane)
     fresh = erratic.next_maneuver(k_man, state.driver, config.lon_erratic)
 
-    def body(carry, tau):
+    def body(carry, xs):
         st, hits = carry
-        st, overlaps = _substep(st, fresh, plan, tau, style, config)
+        tau, hkey = xs
+        st, overlaps = _substep(st, fresh, plan, tau, hkey, style, config)
         return (st, hits | overlaps), None
 
     taus = jnp.arange(config.substeps, dtype=jnp.float32) * config.dt
+    hkeys = None
+    if config.normal.human:
+        hkeys = jax.random.split(jax.random.fold_in(key, HUMAN_SALT), config.substeps)
     hits0 = jnp.zeros((state.x.shape[-1],) * 2, bool)
-    (state, hits), _ = jax.lax.scan(body, (state, hits0), taus)
+    (state, hits), _ = jax.lax.scan(body, (state, hits0), (taus, hkeys))
 
     num = state.x.shape[-1]
     is_exo = jnp.arange(num) != 0

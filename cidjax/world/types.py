@@ -38,7 +38,9 @@ class DriverParams:
     `desired_speed` between which its target speed jumps). Laterally erratic:
     `osc_amplitude` m, `osc_frequency` Hz, `lat_event_rate` 1/s, `abort_prob` [-],
     `err_lc_duration` s, `err_lat_omega` rad/s. `intensity` [-] scales the erratic
-    magnitudes and rates.
+    magnitudes and rates. Human variability (`cidjax.world.drivers.human`; zero when off):
+    `lane_bias` m (offset from the lane centre, + = left), `wander_std` m,
+    `accel_noise_std` m/s^2.
     """
 
     desired_speed: jax.Array
@@ -63,6 +65,9 @@ class DriverParams:
     err_lc_duration: jax.Array
     err_lat_omega: jax.Array
     intensity: jax.Array
+    lane_bias: jax.Array
+    wander_std: jax.Array
+    accel_noise_std: jax.Array
 
 
 @flax.struct.dataclass
@@ -114,6 +119,11 @@ class WorldState:
     Exo erratic longitudinal: `err_mode` int32[V] (0 speed jump, 1 hard brake, 2 hard
     acceleration), `err_timer` f32[V] s (time left in the current manoeuvre),
     `err_target_speed` f32[V] m/s.
+    Human variability (`cidjax.world.drivers.human`; zero / inf when off): `lat_wander`
+    f32[V] m (the in-lane wander), `lat_offset` f32[V] m (the offset from the lane-change
+    reference now applied: bias + wander, bounded and rate-limited), `accel_noise` f32[V]
+    m/s^2, `lc_pause_at` f32[V] s (elapsed time at which the current lane change pauses,
+    inf = never), `lc_pause_left` f32[V] s (pause still to come).
     Ego: `ego_target_lane` int32[] (see `cidjax.world.ego`).
     Episode: `time_s` f32[], `step` int32[], `collided` bool[V] (ever overlapped
     anything), `outcome` int32[] (`Outcome`), `travel_time_s` f32[] s (time at the end,
@@ -149,6 +159,11 @@ class WorldState:
     err_mode: jax.Array
     err_timer: jax.Array
     err_target_speed: jax.Array
+    lat_wander: jax.Array
+    lat_offset: jax.Array
+    accel_noise: jax.Array
+    lc_pause_at: jax.Array
+    lc_pause_left: jax.Array
     ego_target_lane: jax.Array
     collided: jax.Array
     outcome: jax.Array

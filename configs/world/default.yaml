@@ -35,6 +35,19 @@ normal:                 # IDM (Treiber et al. 2000) + MOBIL (Kesting et al. 2007
   max_decel: 8.0                       # physical braking limit
   mandatory_distance: 150.0            # start merging this far before a lane drop
   path_margin: 0.3                     # lateral clearance under which a car is "in my path"
+  # Human variability (cidjax/world/drivers/human.py): all zero here, so it is off and the
+  # episodes are the ones before it existed; configs/world/human.yaml turns it on.
+  accel_noise_std: [0.0, 0.0]          # m/s^2, OU acceleration noise per driver
+  accel_noise_tau: 1.0                 # s, its correlation time
+  lane_bias_scale: 0.0                 # m, Laplace scale of a driver's offset from the centre
+  wander_std: [0.0, 0.0]               # m, OU in-lane wander per driver
+  wander_tau: 1.0                      # s
+  max_lane_offset: 0.0                 # m, cap on bias + wander
+  shy_clearance: 0.0                   # m kept from a vehicle beside
+  shy_distance: 0.0                    # m: "beside" = centres closer than half the lengths + this
+  hesitation_prob: 0.0                 # probability that a MOBIL lane change pauses
+  hesitation_s: [0.0, 0.0]             # s, length of the pause
+  hesitation_at: [0.0, 0.0]            # fraction of the profile where it pauses
 
 lon_erratic:            # stays in lane; random hard braking / acceleration / speed jumps
   event_rate: [0.4, 0.9]               # manoeuvre changes per second (x intensity)

@@ -4,4 +4,5 @@
 - `mobil`: MOBIL-style gap-accepting lane-change decisions (NORMAL lateral decisions).
 - `erratic`: longitudinally erratic manoeuvres and laterally erratic lane-change events.
 - `lateral`: lane-change reference profiles, in-lane oscillation and lateral tracking.
+- `human`: human variability (acceleration noise, in-lane offset and wander, hesitation).
 """
