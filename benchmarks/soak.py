@@ -46,8 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-SUITES = ("adversarial", "normal", *(f"scenario-{i}" for i in range(1, 6)))
-"""The suites of `cidjax evaluate` (`cidjax.evaluation.runner.SUITES`)."""
+from cidjax.evaluation.runner import SUITES  # every suite of `cidjax evaluate`
 
 KEEP_PROBABILITY = 0.8
 """P(LANE_KEEP) of the random ego; the rest is split between the two lane changes."""

@@ -215,9 +215,29 @@ _SECTIONS = {
 }
 
 
+HUMAN_OFF: dict[str, Any] = {
+    "accel_noise_std": [0.0, 0.0],
+    "accel_noise_tau": 1.0,
+    "lane_bias_scale": 0.0,
+    "wander_std": [0.0, 0.0],
+    "wander_tau": 1.0,
+    "max_lane_offset": 0.0,
+    "shy_clearance": 0.0,
+    "shy_distance": 0.0,
+    "hesitation_prob": 0.0,
+    "hesitation_s": [0.0, 0.0],
+    "hesitation_at": [0.0, 0.0],
+}
+"""The `normal:` human-variability keys with the values that turn it off (default.yaml's).
+A world file saved before they existed (cidjax 0.4, e.g. an evaluation folder's
+`world.yaml`) has none of them and loads with these; a file with only some is an error."""
+
+
 def _build_section(cls, data: Any, prefix: str):
     if not isinstance(data, dict):
         raise UserError(f"{prefix} must be a mapping, got {type(data).__name__}")
+    if cls is NormalConfig and not set(HUMAN_OFF) & set(data):
+        data = {**data, **HUMAN_OFF}
     fields = {f.name: f for f in dataclasses.fields(cls)}
     _check_keys(data, fields, prefix)
     kwargs = {}

@@ -378,6 +378,10 @@ def _substep(
         wander, lat_offset = state.lat_wander, state.lat_offset
     omega = jnp.where(lat_err, params.err_lat_omega, params.lat_omega)
     max_lat = jnp.where(lat_err, config.lat_erratic.max_lat_accel, n.max_lat_accel)
+    road_top = road.num_lanes * road.lane_width
+    max_lat = lateral.edge_accel_limit(
+        y, state.lat_speed, road_top, max_lat, config.lat_erratic.max_lat_accel
+    )
     lat_accel = lateral.track(
         y, state.lat_speed, y_ref + offset, v_ref + offset_rate, omega, max_lat
     )
@@ -385,8 +389,9 @@ def _substep(
     if is_human:
         slip = jnp.where(active | lat_err, slip, human.KEEP_SLIP_SLOPE * new_speed)
     lat_speed = jnp.clip(state.lat_speed + lat_accel * dt, -slip, slip)
-    lat_accel = (lat_speed - state.lat_speed) / dt
     new_y = y + 0.5 * (state.lat_speed + lat_speed) * dt
+    new_y, lat_speed = lateral.keep_on_road(new_y, lat_speed, road_top)
+    lat_accel = (lat_speed - state.lat_speed) / dt
 
     # The ego: speed loop on the leader observed at the step's start, lateral quintic.
     e_dx, e_speed, e_accel = ego_lib.ego_longitudinal(

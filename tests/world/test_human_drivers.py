@@ -178,3 +178,16 @@ def test_hesitation_pauses_only_some_changes(human_config):
     lo, hi = cfg.hesitation_s
     assert np.all((np.asarray(left)[paused] >= lo) & (np.asarray(left)[paused] <= hi))
     assert np.all(np.asarray(left)[~paused] == 0.0)
+
+
+def test_a_world_file_from_before_the_human_keys_loads_with_them_off():
+    """cidjax 0.4 evaluation folders hold a world.yaml without the human keys."""
+    from cidjax.world.config import HUMAN_OFF
+
+    data = world_config_to_dict(world.default_world_config())
+    for name in HUMAN_OFF:
+        del data["normal"][name]
+    assert world_config_from_dict(data) == world.default_world_config()
+    del data["normal"]["path_margin"]
+    with pytest.raises(UserError, match=r"missing key\(s\) \['path_margin'\] in world.normal"):
+        world_config_from_dict(data)

@@ -37,6 +37,26 @@ def track(y, lat_speed, y_ref, v_ref, omega, max_lat_accel):
     return jnp.clip(accel, -max_lat_accel, max_lat_accel)
 
 
+def edge_accel_limit(y, lat_speed, road_top, max_lat_accel, hard_lat_accel):
+    """Lateral acceleration limit (m/s^2, f32[V]): `max_lat_accel`, raised to
+    `hard_lat_accel` when braking at it would not stop the vehicle's sideways motion before
+    its centre crosses a road edge (y = 0 or `road_top` m). Why: a driver whose style
+    switched mid-swerve (laterally erratic to normal) keeps its lateral speed but gets the
+    gentler normal limit, and overshot the road by up to 2 m without this."""
+    room = jnp.where(lat_speed > 0.0, road_top - y, y)
+    overshoots = lat_speed**2 > 2.0 * max_lat_accel * jnp.maximum(room, 0.0)
+    return jnp.where(overshoots, jnp.maximum(max_lat_accel, hard_lat_accel), max_lat_accel)
+
+
+def keep_on_road(y, lat_speed, road_top):
+    """Clamp every centre to the road, [0, `road_top`] m, stopping sideways motion at
+    the edge: `(y, lat_speed)` f32[V]. The last guard: a body may hang over the edge line
+    by half its width, never leave the road."""
+    clamped = jnp.clip(y, 0.0, road_top)
+    outward = ((y <= 0.0) & (lat_speed < 0.0)) | ((y >= road_top) & (lat_speed > 0.0))
+    return clamped, jnp.where(outward, 0.0, lat_speed)
+
+
 def occupied_lanes(road: Road, y, lc_to_y, lc_active) -> tuple[jax.Array, jax.Array]:
     """The lane each vehicle is in, and the lane it is moving into (= the first if none)."""
     current = rd.lane_index(road, y)
