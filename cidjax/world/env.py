@@ -201,7 +201,8 @@ def _exo_leaders(state: WorldState, y, x, speed, valid, margin):
     one's current lane or the lane it is changing into) or their lateral clearance is
     under `margin` m. Inattentive (longitudinally erratic drivers' emergency rule): only
     vehicles whose centre is already in i's lane (or the lane i moves into): cut-ins are
-    not anticipated. Ends of dropping lanes count as stopped obstacles for both.
+    not anticipated. Ends of dropping lanes count as stopped obstacles for both (while changing lanes,
+    only the end of the target lane).
     """
     road = state.road
     num = x.shape[-1]
@@ -213,10 +214,15 @@ def _exo_leaders(state: WorldState, y, x, speed, valid, margin):
     close = jnp.abs(y[:, None] - y[None, :]) < 0.5 * (width[:, None] + width[None, :]) + margin
     others = valid[None, :] & ~jnp.eye(num, dtype=bool)
     length = state.length
+    # A vehicle changing lanes stops only for the end of the lane it moves into: a car
+    # stopped at its lane's end can move sideways only while it creeps forward (lateral
+    # speed <= tan(0.5 rad) x speed), so the end of the lane it leaves would hold it there
+    # forever, half in the next lane, and everything behind it in that lane with it.
+    end_lane = jnp.where(state.lc_active, occ_b, occ_a)
     leaders = []
     for candidate in (others & (share | close), others & in_mine):
         leader = tj.find_leader(x, length, x[None, :], length[None, :], speed[None, :], candidate)
-        leaders.append(_with_lane_ends(road, leader, occ_a, occ_b, x, length))
+        leaders.append(_with_lane_ends(road, leader, end_lane, occ_b, x, length))
     return leaders[0], leaders[1]
 
 
