@@ -182,3 +182,36 @@ def test_chunked_batch_equals_vmapped(adversarial, config):
     )
     np.testing.assert_allclose(chunked.x, rec.x, rtol=1e-5, atol=1e-4)
     np.testing.assert_array_equal(chunked.outcome, rec.outcome)
+
+
+def test_a_car_swerving_toward_the_edge_stays_on_the_road(config, step_fn):
+    """A normal car 0.6 m from the right edge moving toward it at 2.5 m/s (as after a
+    laterally erratic swerve that switched to normal) would overshoot by about 1 m at the
+    normal lateral limit; it stops at the edge and returns to its lane."""
+    road = rd.make_road(1, length=700.0, goal_x=650.0, dest_lane=0)
+    car = {"x": 80.0, "lane": 0, "speed": 8.0}
+    state = _straight_state(config, step_fn, others=[car], road=road)
+    state = state.replace(
+        y=state.y.at[1].set(0.6),
+        lat_speed=state.lat_speed.at[1].set(-2.5),
+        lc_from_y=state.lc_from_y.at[1].set(1.5),
+        lc_to_y=state.lc_to_y.at[1].set(1.5),
+    )
+    ys = []
+    for t in range(16):
+        state, _ = step_fn(jax.random.PRNGKey(t), state, EgoCommand.lane(Action.LANE_KEEP))
+        ys.append(float(state.y[1]))
+    assert min(ys) >= 0.0, ys
+    np.testing.assert_allclose(ys[-1], 1.5, atol=0.1)
+
+
+def test_a_car_stopped_at_its_lane_end_merges_into_a_free_lane(config, step_fn):
+    """A normal car stopped 3 m before the end of its lane, with the next lane free, merges
+    and drives on (it used to stay at the lane end, half in the next lane, for good)."""
+    road = rd.make_road(2, length=700.0, lane_end_x=[200.0, 700.0], goal_x=650.0, dest_lane=1)
+    stopped = {"x": 195.0, "lane": 0, "speed": 0.0}
+    state = _straight_state(config, step_fn, ego_lane=1, others=[stopped], road=road)
+    state = state.replace(x=state.x.at[0].set(20.0))
+    state, _ = _run(step_fn, state, EgoCommand.lane(Action.LANE_KEEP), 60)
+    assert float(state.y[1]) > 4.0, float(state.y[1])
+    assert float(state.x[1]) > 205.0 and float(state.speed[1]) > 2.0
