@@ -88,6 +88,16 @@ class DatasetSpec:
       noise_std: observation noise std on (x, y) positions (m).
       window_stride: keep every n-th window of a track.
       seed: generation seed.
+      world: path of the world config YAML of the "world" generator (a relative path is
+        taken from the current folder, like the evaluation config's `world` and
+        `cidjax evaluate --world`); "" (the default) is the shipped
+        `configs/world/default.yaml`. The cache key hashes the file's content.
+      desired_speed: `[lo, hi]` m/s, every exo driver's desired speed (uniform).
+      intensity: `[lo, hi]`, the erratic drivers' intensity (uniform).
+      row_spacing: m between the rows of the exo drivers' starting grid (density).
+    The last four apply to the "world" generator only; at their defaults they are left
+    out of `key()` and of `TrainConfig.fingerprint()`, so configs written before they
+    existed keep their cache files and fingerprints.
     """
 
     generator: str = "world"
@@ -100,9 +110,29 @@ class DatasetSpec:
     noise_std: tuple[float, ...] = (0.0, 0.0)
     window_stride: int = 1
     seed: int = 0
+    world: str = ""
+    desired_speed: tuple[float, ...] = (4.0, 14.0)
+    intensity: tuple[float, ...] = (0.8, 1.2)
+    row_spacing: float = 35.0
 
     def __post_init__(self):
         _choice("dataset.generator", self.generator, GENERATORS)
+        _range("dataset.desired_speed", self.desired_speed, "m/s")
+        _range("dataset.intensity", self.intensity, "")
+        if not self.row_spacing >= MIN_ROW_SPACING:
+            raise UserError(
+                f"dataset.row_spacing must be >= {MIN_ROW_SPACING:g} m (the starting grid's "
+                f"jitter is 15 m and a car 4.5 m long); got {self.row_spacing!r}"
+            )
+        if self.generator != "world":
+            changed = [n for n, v in _world_only_defaults().items() if getattr(self, n) != v]
+            if changed:
+                raise UserError(
+                    f"dataset.{changed[0]} applies to generator: world only; got generator: "
+                    f"{self.generator}"
+                )
+        if self.world:
+            self.world_config()  # a missing or invalid file is refused now, naming the key
         for name in ("num_episodes", "episode_steps", "num_vehicles", "window_stride"):
             _positive(f"dataset.{name}", getattr(self, name))
         if self.num_episodes < 3:
@@ -119,10 +149,47 @@ class DatasetSpec:
                 f"dataset.noise_std must be [std_x, std_y] >= 0 (m); got {self.noise_std}"
             )
 
+    def world_config(self):
+        """The `WorldConfig` of `world` (the shipped default for "")."""
+        from cidjax.world.config import default_world_config, load_world_config
+
+        if not self.world:
+            return default_world_config()
+        try:
+            return load_world_config(self.world)
+        except UserError as error:
+            raise type(error)(f"dataset.world {self.world!r}: {error}") from None
+
+    def to_key_dict(self) -> dict:
+        """`asdict(self)` without the world-generator keys that are at their defaults."""
+        d = json.loads(json.dumps(dataclasses.asdict(self)))
+        for name, value in _world_only_defaults().items():
+            if d[name] == json.loads(json.dumps(value)):
+                d.pop(name)
+        return d
+
     def key(self) -> str:
         """Stable hash of the spec (cache file name)."""
-        blob = json.dumps(dataclasses.asdict(self), sort_keys=True).encode()
+        blob = json.dumps(self.to_key_dict(), sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
+
+
+MIN_ROW_SPACING = 20.0
+"""m: below it, two drivers of one lane could start overlapping."""
+
+
+def _range(name, value, unit):
+    if len(value) != 2 or not 0 < value[0] <= value[1]:
+        unit = f" {unit}" if unit else ""
+        raise UserError(f"{name} must be [lo, hi] with 0 < lo <= hi{unit}; got {list(value)}")
+
+
+def _world_only_defaults() -> dict:
+    return {
+        f.name: f.default
+        for f in dataclasses.fields(DatasetSpec)
+        if f.name in ("world", "desired_speed", "intensity", "row_spacing")
+    }
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,6 +240,13 @@ class TrainConfig:
         d = self.to_dict()
         d.pop("epochs")
         d.pop("keep_checkpoints")
+        d["dataset"] = self.dataset.to_key_dict()
+        if "world" in d["dataset"]:  # the world's content, not how its path is spelled
+            world = self.dataset.world_config()
+            from cidjax.world.config import world_config_to_dict
+
+            blob = json.dumps(world_config_to_dict(world), sort_keys=True).encode()
+            d["dataset"]["world"] = hashlib.sha256(blob).hexdigest()[:16]
         if not d["model"]["deltas"]:  # runs from before the option keep their fingerprint
             d["model"].pop("deltas")
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]

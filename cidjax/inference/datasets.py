@@ -157,18 +157,21 @@ WORLD_ROAD = {"num_lanes": (2, 3), "lane_width": 3.0, "length": 1000.0, "speed_l
 the paper's 3 m lanes, an urban speed limit."""
 
 WORLD_DESIRED_SPEED = (4.0, 14.0)
-"""m/s: every exo driver's desired speed is uniform in this range, so that slow normal
-drivers (scenario 5's 5-7 m/s) and fast erratic ones are both in the training data and
-speed alone never gives a style away."""
+"""m/s: every exo driver's desired speed is uniform in this range (`dataset.desired_speed`,
+this by default), so that slow normal drivers (scenario 5's 5-7 m/s) and fast erratic
+ones are both in the training data and speed alone never gives a style away."""
 
 WORLD_INTENSITY = (0.8, 1.2)
-"""Scale of the erratic magnitudes and rates (the scenarios use 0.9-1.2)."""
+"""Scale of the erratic magnitudes and rates (the scenarios use 0.9-1.2);
+`dataset.intensity`, this by default."""
+
+WORLD_ROW_SPACING = 35.0
+"""m between rows of the starting grid (`dataset.row_spacing`, this by default)."""
 
 
 def _world_config(spec: DatasetSpec):
-    from cidjax.world.config import default_world_config
-
-    return dataclasses.replace(default_world_config(), max_vehicles=spec.num_vehicles + 1)
+    """`spec.world`'s config (the shipped default world for ""), sized to the spec."""
+    return dataclasses.replace(spec.world_config(), max_vehicles=spec.num_vehicles + 1)
 
 
 def _world_roads():
@@ -186,7 +189,7 @@ def _world_roads():
     return jax.tree.map(lambda *a: jnp.stack(a), *roads)
 
 
-def _world_scenario(key, styles, roads):
+def _world_scenario(key, styles, roads, spec: DatasetSpec):
     """Initial conditions: ego (slot 0) behind, exo drivers on a staggered grid."""
     from cidjax.world.types import ScenarioParams
 
@@ -197,12 +200,12 @@ def _world_scenario(key, styles, roads):
     i = jnp.arange(n)
     lane = i % road.num_lanes
     row = i // road.num_lanes
-    x = 40.0 + row * 35.0 + 8.0 * lane + jax.random.uniform(k_x, (n,), maxval=15.0)
+    x = 40.0 + row * spec.row_spacing + 8.0 * lane + jax.random.uniform(k_x, (n,), maxval=15.0)
     y = (lane + 0.5) * road.lane_width
-    lo, hi = WORLD_DESIRED_SPEED
+    lo, hi = spec.desired_speed
     desired = jax.random.uniform(k_d, (n,), minval=lo, maxval=hi)
     speed = desired * jax.random.uniform(k_v, (n,), minval=0.6, maxval=1.0)
-    lo, hi = WORLD_INTENSITY
+    lo, hi = spec.intensity
     intensity = jax.random.uniform(k_i, (n,), minval=lo, maxval=hi)
     style = jnp.concatenate([jnp.zeros((1,), jnp.int32), styles.astype(jnp.int32)])
     v = n + 1
@@ -228,7 +231,9 @@ def _world_records(spec: DatasetSpec, keys, styles):
 
     roads = _world_roads()
     scen_keys = jax.vmap(lambda k: jax.random.fold_in(k, 7))(keys)
-    scenarios = jax.jit(jax.vmap(lambda k, s: _world_scenario(k, s, roads)))(scen_keys, styles)
+    scenarios = jax.jit(jax.vmap(lambda k, s: _world_scenario(k, s, roads, spec)))(
+        scen_keys, styles
+    )
     records = rollout_batch(keys, scenarios, _world_config(spec), num_steps=spec.episode_steps - 1)
     exo = np.ones((spec.num_vehicles + 1,), bool)
     exo[0] = False
@@ -240,7 +245,8 @@ DATASET_VERSION = 4
 
 
 def cache_key(spec: DatasetSpec) -> str:
-    """Spec hash and format version, plus the world config's hash for world data."""
+    """Spec hash and format version, plus the world config's hash for world data (the
+    content of `spec.world`'s file, so an edited world file is a new dataset)."""
     if spec.generator != "world":
         return f"{spec.key()}-v{DATASET_VERSION}"
     import hashlib
