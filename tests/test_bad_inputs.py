@@ -41,6 +41,8 @@ CASES = {
     "evaluate-unknown-planner": (["evaluate", "--planners", "reactive,tesla"], {}, r"unknown planner\(s\) tesla; known planners: cid,"),
     "evaluate-repeated-planner": (["evaluate", "--planners", "reactive,reactive"], {}, r"planners must not repeat"),
     "evaluate-zero-episodes": (["evaluate", "--episodes", "0"], {}, r"episodes must be a positive integer, got 0"),
+    "evaluate-missing-classifiers": (["evaluate", "--classifiers", "weights"], {}, r"classifiers folder weights does not exist \(it must hold intent.npz and style.npz\)"),
+    "evaluate-classifiers-without-style": (["evaluate", "--classifiers", "w"], {"w/intent.npz": "x"}, r"w/intent.npz"),
     "evaluate-negative-seed": (["evaluate", "--seed", "-1"], {}, r"seed must be a non-negative integer, got -1"),
     "evaluate-zero-batch": (["evaluate", "--batch-size", "0"], {}, r"batch_size must be a positive integer"),
     "evaluate-out-is-a-file": (["evaluate", "--planners", "reactive", "--out", "f.txt"], {"f.txt": "keep"}, r"--out 'f.txt' exists and is not a folder"),

@@ -28,6 +28,7 @@ CONFIG_KEYS = {
     "planner_overrides": dict,
     "batch_mode": str,
     "world": str,
+    "classifiers": str,
     "plugins": list,
     "executor": str,
     "workers": int,
@@ -157,6 +158,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_executor_arguments(parser)
     parser.add_argument(
+        "--classifiers",
+        metavar="DIR",
+        help="folder holding the intent.npz and style.npz the planners' beliefs come from "
+        "(default: the config's classifiers, else the shipped cidjax/inference/weights); "
+        "cidjax/inference/weights/human holds those trained in configs/world/human.yaml",
+    )
+    parser.add_argument(
         "--world",
         metavar="WORLD.yaml|highway-env|sumo",
         help="world config the episodes run in (default: the shipped "
@@ -248,6 +256,22 @@ def executor_from_args(
     if args.address is not None and kind != "ray":
         raise UserError(f"--address is a setting of --executor ray; got --executor {kind}")
     return ExecutorSpec(kind=kind, workers=workers, address=args.address, plugins=tuple(plugins))
+
+
+def classifiers_from_args(args: argparse.Namespace, config: dict[str, Any]) -> Any:
+    """The `Classifiers` in the folder of `--classifiers`, else of `config`'s
+    `classifiers` key, else None (the shipped ones). Relative to the current folder."""
+    from cidjax.inference.online import load_classifiers
+
+    folder = args.classifiers or config.get("classifiers")
+    if not folder:
+        return None
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise UserFileNotFoundError(
+            f"classifiers folder {folder} does not exist (it must hold intent.npz and style.npz)"
+        )
+    return load_classifiers(folder / "intent.npz", folder / "style.npz")
 
 
 def world_from_args(args: argparse.Namespace, config: dict[str, Any]) -> WorldConfig | None:
@@ -373,11 +397,16 @@ def run(args: argparse.Namespace) -> int:
     with user_input():
         settings = settings_from_args(args, config)
         world_config = world_from_args(args, config)
+        classifiers = classifiers_from_args(args, config)
         executor = executor_from_args(args, config, plugins)
     check_planners(settings)
     check_output_dir("--out", settings.out_dir)
     summary = evaluate(
-        settings, world_config=world_config, show_progress=not args.quiet, executor=executor
+        settings,
+        world_config=world_config,
+        classifiers=classifiers,
+        show_progress=not args.quiet,
+        executor=executor,
     )
     title = f"{settings.suite} suite, seed {settings.seed} ({code_label()})"
     print(report_markdown(summary["planners"], title, summary["per_scenario"]))

@@ -56,6 +56,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--stride", type=int, default=2, metavar="N", help="simulation steps per GIF frame, >= 1"
     )
     parser.add_argument(
+        "--classifiers",
+        metavar="DIR",
+        help="folder of the intent.npz and style.npz the run used, as its `cidjax evaluate "
+        "--classifiers` (default: the shipped ones)",
+    )
+    parser.add_argument(
         "--plugin",
         action="append",
         default=[],
@@ -71,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
     check_output_file("--gif", args.gif, (".gif",))
     check_output_file("--json", args.json, (".json",))
 
+    from cidjax.commands.evaluate import classifiers_from_args
     from cidjax.evaluation.animate import gif_name, write_episode_gif, write_episode_json
     from cidjax.evaluation.replay import read_run, replay_episode, run_settings
     from cidjax.evaluation.store import MEASURED_KEYS
@@ -79,12 +86,13 @@ def run(args: argparse.Namespace) -> int:
     import_plugins(args.plugin)
     with user_input():
         episodes = run_settings(read_run(args.run), args.run, args.planner).episodes
+        classifiers = classifiers_from_args(args, {})
     if not 0 <= args.episode < episodes:
         raise UserError(
             f"--episode must be in 0..{episodes - 1} (the run's episodes), got {args.episode}"
         )
     print(f"replaying {args.planner} episode {args.episode} of {args.run} ...", file=sys.stderr)
-    replay = replay_episode(args.run, args.planner, args.episode)
+    replay = replay_episode(args.run, args.planner, args.episode, classifiers=classifiers)
     record = replay.result.as_dict()
     print(
         f"{record['planner']} episode {record['episode']} ({record['scenario']}, scenario seed "
