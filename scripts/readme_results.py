@@ -2,9 +2,11 @@
 
 The table sits in README.md between the markers `<!-- results:begin -->` and
 `<!-- results:end -->` and is made only from `results/adversarial/summary.json` and
-`results/normal/summary.json` (Tables II and III of the paper, written by
-`cidjax evaluate --config configs/evaluation/paper.yaml --suite SUITE`), so that the
-README never shows a figure that the tracked results do not hold.
+`results/normal/summary.json` (Tables II and III of the paper) and
+`results/normal-dense/summary.json` (dense normal traffic where caution costs time; its
+timeouts are shown, since a planner stuck at a lane end is not counted in the travel
+time), each written by `cidjax evaluate --config configs/evaluation/paper.yaml --suite
+SUITE`, so that the README never shows a figure that the tracked results do not hold.
 
     python scripts/readme_results.py           # rewrite the table in README.md
     python scripts/readme_results.py --check   # exit 1 if README.md differs (a test runs this)
@@ -20,7 +22,8 @@ from pathlib import Path
 from cidjax.io import atomic_write_text
 
 ROOT = Path(__file__).resolve().parent.parent
-SUITES = ("adversarial", "normal")
+SUITES = ("adversarial", "normal", "normal-dense")
+WITH_TIMEOUTS = ("normal-dense",)
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 LABELS = {"cid-despot": "cid-despot (no IS)"}
 
@@ -40,7 +43,7 @@ def _travel(figures: dict) -> str:
 
 
 def results_table(results: Path) -> str:
-    """The markdown block (without the markers) for the two suites' summaries."""
+    """The markdown block (without the markers) for the suites' summaries."""
     summaries = {suite: _summary(results, suite) for suite in SUITES}
     versions = {(s["cidjax_version"], s["source_sha256"][:12]) for s in summaries.values()}
     made_by = ", ".join(f"cidjax {v} (source {sha})" for v, sha in sorted(versions))
@@ -51,20 +54,28 @@ def results_table(results: Path) -> str:
         "collisions with their 95 % Wilson interval, mean travel time of the successful "
         "episodes with its 95 % t interval.",
         "",
-        "| planner | adversarial collisions | adversarial travel s | normal collisions "
-        "| normal travel s |",
-        "|---|---:|---:|---:|---:|",
+        "| planner | "
+        + " | ".join(
+            f"{suite} collisions | {suite} travel s"
+            + (f" | {suite} timeouts" if suite in WITH_TIMEOUTS else "")
+            for suite in SUITES
+        )
+        + " |",
+        "|---|" + "---:|" * (2 * len(SUITES) + len(WITH_TIMEOUTS)),
     ]
     for name in order:
         cells = [LABELS.get(name, name)]
         for suite in SUITES:
             figures = summaries[suite]["planners"].get(name)
+            timeouts = suite in WITH_TIMEOUTS
             if figures is None:
-                cells += ["-", "-"]
+                cells += ["-"] * (3 if timeouts else 2)
                 continue
             lo, hi = figures["collision_rate_ci"]
             cells.append(f"{figures['collisions']} / {figures['episodes']} [{lo:.2f}, {hi:.2f}]")
             cells.append(_travel(figures))
+            if timeouts:
+                cells.append(str(figures["timeouts"]))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

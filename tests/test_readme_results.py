@@ -24,6 +24,7 @@ def _summary(collisions: int, travel: float) -> dict:
         "collision_rate_ci": [0.0, 0.3],
         "travel_time_mean_s": travel,
         "travel_time_ci_s": [travel - 1.0, travel + 1.0],
+        "timeouts": 1,
     }
     return {
         "cidjax_version": "9.9.9",
@@ -36,7 +37,11 @@ def _summary(collisions: int, travel: float) -> dict:
 
 
 def test_a_table_from_two_summaries_replaces_only_the_marked_block(tmp_path):
-    for suite, (hits, travel) in {"adversarial": (2, 70.0), "normal": (0, 40.0)}.items():
+    for suite, (hits, travel) in {
+        "adversarial": (2, 70.0),
+        "normal": (0, 40.0),
+        "normal-dense": (0, 60.0),
+    }.items():
         (tmp_path / suite).mkdir()
         (tmp_path / suite / "summary.json").write_text(json.dumps(_summary(hits, travel)))
     readme = tmp_path / "README.md"
@@ -46,7 +51,10 @@ def test_a_table_from_two_summaries_replaces_only_the_marked_block(tmp_path):
     assert readme_results.main(args) == 0
     text = readme.read_text()
     assert text.startswith("top\n<!-- results:begin -->\nMade by **cidjax 9.9.9 (source abab")
-    assert "| cid | 2 / 10 [0.00, 0.30] | 70.0 [69.0, 71.0] | 0 / 10 [0.00, 0.30] | 40.0" in text
+    row = (
+        "| cid | 2 / 10 [0.00, 0.30] | 70.0 [69.0, 71.0] | 0 / 10 [0.00, 0.30] | 40.0 [39.0, 41.0]"
+    )
+    assert row + " | 0 / 10 [0.00, 0.30] | 60.0 [59.0, 61.0] | 1 |" in text
     assert text.endswith("<!-- results:end -->\nbottom\n")
     assert readme_results.main([*args, "--check"]) == 0
 
@@ -56,7 +64,7 @@ def test_missing_results_and_markers_are_named(tmp_path):
     readme.write_text("no markers\n")
     with pytest.raises(SystemExit, match="adversarial/summary.json is missing"):
         readme_results.main(["--results", str(tmp_path), "--readme", str(readme)])
-    for suite in ("adversarial", "normal"):
+    for suite in readme_results.SUITES:
         (tmp_path / suite).mkdir()
         (tmp_path / suite / "summary.json").write_text(json.dumps(_summary(0, 1.0)))
     with pytest.raises(SystemExit, match="lacks the markers"):

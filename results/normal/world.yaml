@@ -51,6 +51,25 @@ normal:
   max_decel: 8.0
   mandatory_distance: 150.0
   path_margin: 0.3
+  accel_noise_std:
+  - 0.0
+  - 0.0
+  accel_noise_tau: 1.0
+  lane_bias_scale: 0.0
+  wander_std:
+  - 0.0
+  - 0.0
+  wander_tau: 1.0
+  max_lane_offset: 0.0
+  shy_clearance: 0.0
+  shy_distance: 0.0
+  hesitation_prob: 0.0
+  hesitation_s:
+  - 0.0
+  - 0.0
+  hesitation_at:
+  - 0.0
+  - 0.0
 lon_erratic:
   event_rate:
   - 0.4
