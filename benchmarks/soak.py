@@ -357,8 +357,10 @@ def check_decisions(out: Any, monitor: Monitor, where: str, margin: float) -> di
         "capacity_exhausted": int(exhausted.sum()),
         "root_expanded": int(expanded.sum()),
         "best_by_bounds": int(np.sum(expanded & (expected == action))),
-        "root_pruned": int(np.sum(expanded & pruned)),
-        "pruned_lower_above_upper": int(np.sum(pruned & (info["root_lower"] > info["root_upper"]))),
+        "root_upper_at_default": int(np.sum(expanded & pruned)),
+        "lower_above_upper_at_default": int(
+            np.sum(pruned & (info["root_lower"] > info["root_upper"]))
+        ),
     }
 
 
@@ -388,8 +390,8 @@ def cid_soak(
             "capacity_exhausted",
             "root_expanded",
             "best_by_bounds",
-            "root_pruned",
-            "pruned_lower_above_upper",
+            "root_upper_at_default",
+            "lower_above_upper_at_default",
         ),
         0,
     )

@@ -121,7 +121,7 @@ def test_lower_above_upper_fails_only_for_a_root_not_pruned(soak):
 
     failures, counts = check([0.0, 0.0])
     assert any("lower bound above the upper bound" in f for f in failures)
-    assert counts["root_pruned"] == 0
+    assert counts["root_upper_at_default"] == 0
     failures, counts = check([1.0, 0.0])
     assert failures == []
-    assert counts["root_pruned"] == 1 and counts["pruned_lower_above_upper"] == 1
+    assert counts["root_upper_at_default"] == 1 and counts["lower_above_upper_at_default"] == 1
