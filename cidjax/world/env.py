@@ -201,8 +201,8 @@ def _exo_leaders(state: WorldState, y, x, speed, valid, margin):
     one's current lane or the lane it is changing into) or their lateral clearance is
     under `margin` m. Inattentive (longitudinally erratic drivers' emergency rule): only
     vehicles whose centre is already in i's lane (or the lane i moves into): cut-ins are
-    not anticipated. Ends of dropping lanes count as stopped obstacles for both (while changing lanes,
-    only the end of the target lane).
+    not anticipated. Ends of dropping lanes count as stopped obstacles for both (while
+    changing lanes, only the end of the target lane).
     """
     road = state.road
     num = x.shape[-1]
