@@ -27,7 +27,14 @@ from cidjax import geometry, trajectory
 from cidjax import road as road_lib
 from cidjax.cid.config import CIDConfig
 from cidjax.interface import apply_ego_action
-from cidjax.types import HISTORY_STEPS, STEP_SECONDS, Action, is_lat_erratic, is_lon_erratic
+from cidjax.types import (
+    HISTORY_STEPS,
+    STEP_SECONDS,
+    Action,
+    Intent,
+    is_lat_erratic,
+    is_lon_erratic,
+)
 
 LANE_OFFSET = jnp.array([0, 1, -1], jnp.int32)
 """Lane index change of each `Action` / `Intent` (LEFT = +1 lane, RIGHT = -1 lane)."""
@@ -157,8 +164,20 @@ def _lateral_time(config: CIDConfig, lane_width: jax.Array, dy: jax.Array) -> ja
 
 def lateral_plan(config: CIDConfig, road: road_lib.Road, state: CIDState) -> trajectory.Quintic:
     """Every vehicle's lateral quintic (fields [V]) from its lateral state to its target
-    lane centre, over `_lateral_time` of the distance left (the predictor's y motion)."""
-    y_target = road_lib.lane_center_y(road, state.target_lane)
+    lane, over `_lateral_time` of the distance left (the predictor's y motion).
+
+    The target is the lane centre for the ego and for a vehicle changing lanes (or
+    arriving in its new lane); an exo-vehicle whose intent is LANE_KEEP keeps its offset
+    from the centre. Why: people hold an
+    offset (median 0.27 m on US-101), and sending a car 0.6 m off centre back to the
+    centre predicted 0.6 m of room that was not there (CID hit a nearly stopped car in
+    the human-like world; `docs/evaluation.md`).
+    """
+    lane_now = road_lib.lane_index(road, state.y)
+    offset = state.y - road_lib.lane_center_y(road, lane_now)
+    keeps_lane = (state.intent == Intent.LANE_KEEP) & (state.target_lane == lane_now)
+    keeps_lane = keeps_lane.at[0].set(False)
+    y_target = road_lib.lane_center_y(road, state.target_lane) + jnp.where(keeps_lane, offset, 0.0)
     t_lat = _lateral_time(config, road.lane_width, y_target - state.y)
     return trajectory.quintic(state.y, state.lat_speed, state.lat_accel, y_target, t_lat)
 

@@ -75,6 +75,23 @@ def test_model_step_follows_the_polynomials_and_eq3():
     np.testing.assert_allclose(v1[0], np.sqrt(max(0.0, radicand)))
 
 
+def test_lane_keepers_keep_their_offset_and_lane_changers_reach_the_centre():
+    """Predicted y over 2 s: a LANE_KEEP car 0.6 m off its lane centre stays 0.6 m off
+    (people hold an offset); a car with a RIGHT intent arriving in lane 1 above its centre
+    and the ego (0.4 m off) go to the centre."""
+    inputs = scene([(50.0, 1.9, 10.0), (80.0, 2.1, 6.0), (110.0, 5.1, 8.0)], num_lanes=3)
+    _, root = _root(inputs, intent=[Intent.LANE_KEEP, Intent.LANE_KEEP, Intent.RIGHT_LANE_CHANGE])
+    params, _ = _root(inputs)
+    state = root
+    for k in range(8):
+        state = model.step(
+            CFG, params, jax.random.PRNGKey(k), state, Action.LANE_KEEP, noise=False
+        ).state
+    np.testing.assert_allclose(float(state.y[1]), 2.1, atol=1e-3)
+    np.testing.assert_allclose(float(state.y[2]), 4.5, atol=0.05)
+    np.testing.assert_allclose(float(state.y[0]), 1.5, atol=0.05)
+
+
 def test_ego_safe_distance_grows_with_believed_erratic_ness():
     speeds = []
     for style in (N, LON, LAT, BOTH):
