@@ -29,7 +29,7 @@ from cidjax.interface import EgoCommand, Observation
 from cidjax.types import Intent, Style, is_lat_erratic, is_lon_erratic
 from cidjax.world import ego as ego_lib
 from cidjax.world.config import WorldConfig
-from cidjax.world.drivers import erratic, human, lateral, mobil
+from cidjax.world.drivers import erratic, human, lateral, mobil, sample_range
 from cidjax.world.drivers.idm import idm_acceleration
 from cidjax.world.types import (
     DriverParams,
@@ -45,11 +45,6 @@ EGO_INTENT_THRESHOLD = 0.25
 HUMAN_SALT = 0x4855
 """`jax.random.fold_in` data of the human-variability keys (`drivers.human`): folded into
 existing keys, so that the draws of the world without it are unchanged."""
-
-
-def _uniform(key, shape, bounds) -> jax.Array:
-    lo, hi = bounds
-    return lo + (hi - lo) * jax.random.uniform(key, shape)
 
 
 def sample_driver_params(key, scenario: ScenarioParams, config: WorldConfig) -> DriverParams:
@@ -80,9 +75,10 @@ def sample_driver_params(key, scenario: ScenarioParams, config: WorldConfig) -> 
     }
     keys = jax.random.split(key, len(ranges) + 1)
     values = {
-        name: _uniform(k, shape, r) for k, (name, r) in zip(keys[1:], ranges.items(), strict=True)
+        name: sample_range(k, shape, r)
+        for k, (name, r) in zip(keys[1:], ranges.items(), strict=True)
     }
-    sampled_speed = _uniform(keys[0], shape, n.desired_speed_factor) * scenario.road.speed_limit
+    sampled_speed = sample_range(keys[0], shape, n.desired_speed_factor) * scenario.road.speed_limit
     desired = jnp.where(jnp.isfinite(scenario.desired_speed), scenario.desired_speed, sampled_speed)
     if n.human:
         values |= human.sample_params(jax.random.fold_in(key, HUMAN_SALT), shape, n)

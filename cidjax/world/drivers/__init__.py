@@ -6,3 +6,11 @@
 - `lateral`: lane-change reference profiles, in-lane oscillation and lateral tracking.
 - `human`: human variability (acceleration noise, in-lane offset and wander, hesitation).
 """
+
+import jax
+
+
+def sample_range(key: jax.Array, shape: tuple[int, ...], bounds: tuple[float, float]) -> jax.Array:
+    """Uniform draws in `bounds` = (lo, hi) (a config range, sampled per vehicle), f32 `shape`."""
+    lo, hi = bounds
+    return lo + (hi - lo) * jax.random.uniform(key, shape)

@@ -23,6 +23,7 @@ import jax.numpy as jnp
 from cidjax import road as rd
 from cidjax.road import Road
 from cidjax.world.config import LatErraticConfig, LonErraticConfig
+from cidjax.world.drivers import sample_range
 from cidjax.world.types import DriverParams
 
 SPEED_JUMP, HARD_BRAKE, HARD_BOOST = 0, 1, 2
@@ -104,7 +105,6 @@ def lateral_events(
     target = jnp.where(go_left, lane + 1, lane - 1)
     start = eligible & go & (left_ok | right_ok)
     aborts = jax.random.uniform(k_abort, shape) < params.abort_prob
-    lo, hi = cfg.abort_fraction
-    frac = lo + (hi - lo) * jax.random.uniform(k_frac, shape)
+    frac = sample_range(k_frac, shape, cfg.abort_fraction)
     abort_at = jnp.where(aborts, frac * params.err_lc_duration, jnp.inf)
     return start, target.astype(jnp.int32), abort_at

@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 
 from cidjax.world.config import NormalConfig
+from cidjax.world.drivers import sample_range
 
 MIN_TAU_S = 1e-2
 """s: correlation times are floored here (a zero time means white noise)."""
@@ -48,19 +49,14 @@ EDGE_OVERHANG = 0.3
 shoulder), not farther."""
 
 
-def _uniform(key, shape, bounds) -> jax.Array:
-    lo, hi = bounds
-    return lo + (hi - lo) * jax.random.uniform(key, shape)
-
-
 def sample_params(key, shape, cfg: NormalConfig) -> dict[str, jax.Array]:
     """Per-driver human parameters (f32 arrays of `shape`): `lane_bias` m (signed, +left),
     `wander_std` m, `accel_noise_std` m/s^2."""
     k_bias, k_wander, k_noise = (jax.random.fold_in(key, i) for i in range(3))
     return {
         "lane_bias": cfg.lane_bias_scale * jax.random.laplace(k_bias, shape),
-        "wander_std": _uniform(k_wander, shape, cfg.wander_std),
-        "accel_noise_std": _uniform(k_noise, shape, cfg.accel_noise_std),
+        "wander_std": sample_range(k_wander, shape, cfg.wander_std),
+        "accel_noise_std": sample_range(k_noise, shape, cfg.accel_noise_std),
     }
 
 
@@ -127,6 +123,6 @@ def hesitation_plan(key, start, duration, cfg: NormalConfig):
     k_go, k_at, k_len = (jax.random.fold_in(key, i) for i in range(3))
     shape = start.shape
     go = start & (jax.random.uniform(k_go, shape) < cfg.hesitation_prob)
-    at = _uniform(k_at, shape, cfg.hesitation_at) * duration
-    length = _uniform(k_len, shape, cfg.hesitation_s)
+    at = sample_range(k_at, shape, cfg.hesitation_at) * duration
+    length = sample_range(k_len, shape, cfg.hesitation_s)
     return jnp.where(go, at, jnp.inf), jnp.where(go, length, 0.0)
