@@ -175,13 +175,9 @@ def _lane_targets(state: WorldState):
     return state.lc_to_y.at[0].set(ego_to), state.lc_active.at[0].set(True)
 
 
-def _with_lane_ends(road, leader: tj.Leader, occ_a, occ_b, x, length) -> tj.Leader:
-    end = (
-        jnp.minimum(
-            rd.distance_to_lane_end(road, occ_a, x), rd.distance_to_lane_end(road, occ_b, x)
-        )
-        - 0.5 * length
-    )
+def _with_lane_end(road, leader: tj.Leader, lane, x, length) -> tj.Leader:
+    """`leader`, or the end of `lane` (a stopped obstacle) where that is nearer."""
+    end = rd.distance_to_lane_end(road, lane, x) - 0.5 * length
     nearer = end < leader.gap
     return tj.Leader(
         index=jnp.where(nearer, -1, leader.index),
@@ -210,15 +206,14 @@ def _exo_leaders(state: WorldState, y, x, speed, valid, margin):
     close = jnp.abs(y[:, None] - y[None, :]) < 0.5 * (width[:, None] + width[None, :]) + margin
     others = valid[None, :] & ~jnp.eye(num, dtype=bool)
     length = state.length
-    # A vehicle changing lanes stops only for the end of the lane it moves into: a car
-    # stopped at its lane's end can move sideways only while it creeps forward (lateral
-    # speed <= tan(0.5 rad) x speed), so the end of the lane it leaves would hold it there
-    # forever, half in the next lane, and everything behind it in that lane with it.
-    end_lane = jnp.where(state.lc_active, occ_b, occ_a)
+    # A vehicle stops only for the end of the lane it is in or, changing lanes, moves into
+    # (occ_b): a car stopped at its lane's end can move sideways only while it creeps
+    # forward (lateral speed <= tan(0.5 rad) x speed), so the end of the lane it leaves
+    # would hold it there forever, half in the next lane, and the lane behind it too.
     leaders = []
     for candidate in (others & (share | close), others & in_mine):
         leader = tj.find_leader(x, length, x[None, :], length[None, :], speed[None, :], candidate)
-        leaders.append(_with_lane_ends(road, leader, end_lane, occ_b, x, length))
+        leaders.append(_with_lane_end(road, leader, occ_b, x, length))
     return leaders[0], leaders[1]
 
 
