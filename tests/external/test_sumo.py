@@ -14,7 +14,7 @@ from cidjax import road as rd  # noqa: E402
 from cidjax.cli import main  # noqa: E402
 from cidjax.errors import UserError  # noqa: E402
 from cidjax.external.sumo import network, runtime  # noqa: E402
-from cidjax.external.sumo.world import EGO_ID, SumoWorld  # noqa: E402
+from cidjax.external.sumo.world import EGO_ID, SumoWorld, vehicle_id  # noqa: E402
 from cidjax.interface import EgoCommand, SpeedMode  # noqa: E402
 from cidjax.types import Action, Style  # noqa: E402
 from cidjax.world import scenarios  # noqa: E402
@@ -187,3 +187,15 @@ def test_bad_settings_are_refused():
         SumoWorld(CONFIG, car_following="Wiedemann")
     with pytest.raises(UserError, match="step_length_s"):
         SumoWorld(CONFIG, step_length_s=0.07)
+
+
+def test_sumo_vehicles_have_the_scenario_sizes(world):
+    road = rd.make_road(2, length=700.0, goal_x=650.0)
+    params = _params(road, [{"x": 50.0, "lane": 0, "speed": 12.0}, {"x": 80.0, "lane": 1}])
+    world.reset(params, 0)
+    tc = world.traci.vehicle
+    for slot in (0, 1):
+        vid = EGO_ID if slot == 0 else vehicle_id(slot)
+        assert tc.getLength(vid) == pytest.approx(world.length[slot], abs=1e-6)
+        assert tc.getWidth(vid) == pytest.approx(world.width[slot], abs=1e-6)
+    assert world.length[0] != 5.0  # SUMO's default, which an unset size would show

@@ -229,8 +229,6 @@ class SumoWorld:
                 "departSpeed": f"{float(host.speed[i]):.3f}",
                 "departPosLat": f"{offset:.3f}",
                 "insertionChecks": "none",
-                "length": f"{float(host.length[i]):.3f}",
-                "width": f"{float(host.width[i]):.3f}",
             }
             if i == 0:
                 attrs["type"] = styles.EGO_TYPE
@@ -284,6 +282,13 @@ class SumoWorld:
         t0 = time.perf_counter()
         self.traci.simulationStep()
         tc = self.traci
+        # A <vehicle> element has no length or width (SUMO takes them from the vType, 5 m
+        # by 1.8 m by default, and ignores the attributes): set each vehicle's own.
+        inserted = set(tc.vehicle.getIDList())
+        for i in np.nonzero(host.valid)[0]:
+            if vehicle_id(int(i)) in inserted:
+                tc.vehicle.setLength(vehicle_id(int(i)), float(host.length[i]))
+                tc.vehicle.setWidth(vehicle_id(int(i)), float(host.width[i]))
         tc.vehicle.setSpeedMode(EGO_ID, 0)
         tc.vehicle.setLaneChangeMode(EGO_ID, 0)
         self.sumo_s += time.perf_counter() - t0
