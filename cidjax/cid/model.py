@@ -207,23 +207,28 @@ def _lateral_threats(
     return threat & (jnp.abs(lane - ego_lane) == 1)
 
 
-def _leaders(config: CIDConfig, params: CIDParams, state: CIDState) -> trajectory.Leader:
-    """The leader of every vehicle (fields [V]) in its current or target lane.
-
-    For the ego, vehicles in a lane adjacent to its target lane that it believes
-    laterally erratic (P >= lateral_threat_probability) also count: they may swerve in.
-    """
+def _leaders(
+    config: CIDConfig, params: CIDParams, state: CIDState
+) -> tuple[trajectory.Leader, trajectory.Leader]:
+    """The leader of every vehicle (fields [V]) in its current or target lane, and the
+    ego's nearest lateral threat ahead (fields []): a vehicle in a lane adjacent to its
+    target lane that it believes laterally erratic (P >= lateral_threat_probability),
+    which may swerve in."""
     road = params.road
     lane = road_lib.lane_index(road, state.y)
     v = state.x.shape[0]
     other_lane = lane[None, :]
     in_lane = (other_lane == lane[:, None]) | (other_lane == state.target_lane[:, None])
-    ego_row = in_lane[0] | _lateral_threats(config, params, lane, state.target_lane[0])
-    candidate = in_lane.at[0].set(ego_row)
-    candidate = candidate & params.valid[None, :] & ~jnp.eye(v, dtype=bool)
-    return trajectory.find_leader(
+    candidate = in_lane & params.valid[None, :] & ~jnp.eye(v, dtype=bool)
+    leader = trajectory.find_leader(
         state.x, params.length, state.x, params.length, state.speed, candidate
     )
+    threat = _lateral_threats(config, params, lane, state.target_lane[0])
+    threat = threat & params.valid & (jnp.arange(v) > 0)
+    ego_threat = trajectory.find_leader(
+        state.x[0], params.length[0], state.x, params.length, state.speed, threat
+    )
+    return leader, ego_threat
 
 
 def _per_vehicle(ego_value: float, exo_value: float, v: int) -> jax.Array:
@@ -235,14 +240,27 @@ def end_speeds(config: CIDConfig, params: CIDParams, state: CIDState) -> tuple:
     """Eq. 3 end speeds f32[V] m/s of every vehicle, their leaders and d_safe f32[V] m.
 
     Exo-vehicles: d_safe of their style, `a_max`; the ego: belief-dependent d_safe
-    (`ego_d_safe`) and `ego_a_max`, as the world's ego controller.
+    (`ego_d_safe`) and `ego_a_max`, as the world's ego controller. The ego's end speed is
+    the lower of eq. 3 behind its leader in its lane and behind its nearest lateral
+    threat (`_leaders`), and its leader is the one that sets it: a threat nearer than a
+    hard-braking leader further ahead must not hide that leader.
     """
     v = state.x.shape[0]
-    leader = _leaders(config, params, state)
-    d_safe_style = params.style.exo_d_safe[state.style]
-    d_safe = d_safe_style.at[0].set(ego_d_safe(config, params, leader.index[0]))
+    leader, threat = _leaders(config, params, state)
+    d_safe = params.style.exo_d_safe[state.style]
+    d_safe = d_safe.at[0].set(ego_d_safe(config, params, leader.index[0]))
     a_max = _per_vehicle(config.ego.a_max, config.predictor.a_max, v)
     v1 = trajectory.ttc_end_speed(leader.speed, leader.gap, a_max, d_safe, params.desired_speed)
+    threat_d_safe = ego_d_safe(config, params, threat.index)
+    threat_v1 = trajectory.ttc_end_speed(
+        threat.speed, threat.gap, config.ego.a_max, threat_d_safe, params.desired_speed[0]
+    )
+    binds = (threat.index >= 0) & (threat_v1 < v1[0])
+    leader = jax.tree.map(
+        lambda all_, ego: all_.at[0].set(jnp.where(binds, ego, all_[0])), leader, threat
+    )
+    v1 = v1.at[0].set(jnp.where(binds, threat_v1, v1[0]))
+    d_safe = d_safe.at[0].set(jnp.where(binds, threat_d_safe, d_safe[0]))
     return v1, leader, d_safe
 
 

@@ -332,7 +332,7 @@ def test_proposal_raises_collisions_and_stays_unbiased(close_erratic):
     n = ratio_q.shape[0]
     assert abs(float(ratio_q.mean()) - 1.0) < 4 * float(ratio_q.std()) / np.sqrt(n)
     # q samples collisions far more often ...
-    assert float(hit_q.mean()) > 2.0 * float(hit_p.mean()) + 0.02
+    assert float(hit_q.mean()) > 5.0 * float(hit_p.mean()) + 0.01
     # ... while the weighted estimate of P(collision) agrees with plain Monte Carlo.
     p_mc = float(hit_p.mean())
     p_is = float((hit_q * ratio_q).mean())
@@ -402,3 +402,23 @@ def test_the_planner_models_the_nearest_vehicles_only():
     # Fewer valid vehicles than slots: the padding stays invalid.
     sub = belief.nearest_vehicles(inputs, 4)
     assert sub.obs.valid.tolist() == [True, True, True, True, False]
+
+
+def test_a_nearer_lateral_threat_does_not_hide_a_slower_leader_in_the_lane():
+    """The ego's end speed is the lower of eq. 3 behind its lane leader and behind its
+    nearest lateral threat: a fast car believed laterally erratic in the next lane, 10 m
+    ahead, must not hide a near-stopped car 30 m ahead in the ego's lane (highway-env
+    merge-dense episode 14: a crashed car ahead, CID followed the threat into it)."""
+    inputs = scene([(50.0, 1.5, 12.0), (80.0, 1.5, 1.0), (60.0, 4.5, 12.0)], styles=[N, N, LAT])
+    params, root = _root(inputs)
+    v1, leader, d_safe = model.end_speeds(CFG, params, root)
+    behind_leader = np.sqrt(1.0 + 2 * CFG.ego.a_max * (30.0 - 4.5 - CFG.ego.d_safe))
+    assert int(leader.index[0]) == 1
+    np.testing.assert_allclose(v1[0], min(behind_leader, 13.0), rtol=1e-5)
+    np.testing.assert_allclose(d_safe[0], CFG.ego.d_safe)
+    # With the threat slower than what the leader allows, the threat sets the speed.
+    slow = scene([(50.0, 1.5, 12.0), (80.0, 1.5, 12.0), (60.0, 4.5, 2.0)], styles=[N, N, LAT])
+    params, root = _root(slow)
+    v1, leader, _ = model.end_speeds(CFG, params, root)
+    assert int(leader.index[0]) == 2
+    assert float(v1[0]) < 8.0
