@@ -203,7 +203,7 @@ def test_evaluate_writes_the_tables_and_resumes(tmp_path):
     [
         (
             ["--scenario", "roundabout"],
-            "unknown highway-env scenario 'roundabout'; allowed: highway, merge",
+            "unknown highway-env scenario 'roundabout'; allowed: highway, merge, merge-dense",
         ),  # fmt: skip
         (["--traffic", "wild"], "unknown traffic 'wild'; allowed: erratic, normal"),
         (["--planners", "cid,nope"], "unknown ego(s) nope; allowed:"),
@@ -221,3 +221,50 @@ def test_bad_vehicle_type_and_scenario_flags_are_user_errors(capsys):
         make_env(get_scenario("highway"), other_vehicles_type="nowhere.Car")
     assert main(["evaluate", "--scenario", "merge"]) == 2
     assert "--scenario is a setting of --world highway-env" in capsys.readouterr().err
+
+
+def test_merge_dense_places_its_traffic_apart_and_merge_keeps_merge_v0s():
+    dense = make_env(get_scenario("merge-dense"))
+    dense.reset(seed=3)
+    road = dense.unwrapped.road
+    lanes = [v.lane_index for v in road.vehicles if v is not dense.unwrapped.vehicle]
+    assert sum(lane[:2] == ("a", "b") for lane in lanes) == 8
+    assert sum(lane[:2] == ("j", "k") for lane in lanes) == 3
+    for lane in set(lanes):
+        s = sorted(float(v.position[0]) for v in road.vehicles if v.lane_index == lane)
+        assert all(b - a >= 14.0 - 1e-6 for a, b in zip(s, s[1:], strict=False)), lane
+    plain = make_env(get_scenario("merge"))
+    plain.reset(seed=3)
+    assert len(plain.unwrapped.road.vehicles) == 5  # merge-v0: ego, 3 main, 1 ramp
+    with pytest.raises(UserError, match="main_vehicles must be a non-negative integer"):
+        make_env(get_scenario("merge"), main_vehicles=-1).reset(seed=0)
+
+
+def test_crashed_and_stuck_cars_leave_the_road_after_a_while():
+    """A crashed other car, and one stopped behind an obstacle, are taken off after
+    STUCK_REMOVE_S; a car merely driving stays; the ego is never removed."""
+    from highway_env.vehicle.objects import Obstacle
+
+    from cidjax.external.highway_env.adapter import STUCK_REMOVE_S
+
+    w = HighwayEnvWorld("highway", "normal", num_vehicles=5, env_config={"vehicles_count": 3})
+    w.reset(seed=0)
+    road = w.env.unwrapped.road
+    ego, others = w.ego, [v for v in road.vehicles if v is not w.ego]
+    wreck = others[0]
+    wreck.crashed, wreck.speed = True, 0.0
+    lane = road.network.get_lane(others[1].lane_index)
+    s, _ = lane.local_coordinates(others[1].position)
+    road.objects.append(Obstacle(road, lane.position(s + 60.0, 0.0)))
+    queued = type(others[1])(road, lane.position(s + 50.0, 0.0), speed=0.0)
+    road.vehicles.append(queued)
+    assert he_vehicles.blocked_ahead(road, queued) and not he_vehicles.blocked_ahead(
+        road, others[1]
+    )
+    for _ in range(int(STUCK_REMOVE_S / 0.25) - 1):
+        w._clear_stuck()
+    assert wreck in road.vehicles and queued in road.vehicles
+    w._clear_stuck()
+    assert wreck not in road.vehicles and queued not in road.vehicles
+    assert ego in road.vehicles and others[1] in road.vehicles and others[2] in road.vehicles
+    w.close()

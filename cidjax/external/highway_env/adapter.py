@@ -39,11 +39,16 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from highway_env import utils
 from highway_env.envs.merge_env import MergeEnv
 
 from cidjax.errors import UserError
 from cidjax.external.highway_env import road as he_road
-from cidjax.external.highway_env.vehicles import apply_style_mix, steering_for_lateral_speed
+from cidjax.external.highway_env.vehicles import (
+    apply_style_mix,
+    blocked_ahead,
+    steering_for_lateral_speed,
+)
 from cidjax.interface import EgoCommand, Observation
 from cidjax.road import Road
 from cidjax.types import STEP_SECONDS
@@ -58,6 +63,12 @@ ACCELERATION_RANGE = 10.0
 """m/s^2: the ego's `ContinuousAction` acceleration range is [-this, this]."""
 STEERING_RANGE = np.pi / 4
 """rad: the ego's `ContinuousAction` steering range is [-this, this]."""
+STUCK_REMOVE_S = 5.0
+"""s an other car may be crashed, or creep behind an obstacle or a crashed car, before
+it leaves the road (`HighwayEnvWorld._clear_stuck`)."""
+STUCK_SPEED = 2.0
+"""m/s: below this, a car behind an obstacle or a crashed car counts as stuck (a
+laterally erratic one jitters at up to ~1.3 m/s there)."""
 LATERAL_GAIN = 4.0
 """1/s: the ego's lateral speed command is the quintic's plus this x its position error."""
 
@@ -104,6 +115,21 @@ SCENARIOS: dict[str, Scenario] = {
         # lane pieces (what merge-v1 turns on), or vehicles at the b->c boundary do not
         # see each other.
         env_config={"neighbour_vehicles_connected_lanes": True},
+        duration_s=40.0,
+        goal_x_m=370.0,
+        success_at_time_limit=False,
+        dest_lane=None,
+    ),
+    "merge-dense": Scenario(
+        name="merge-dense",
+        env_id="merge-v0",
+        # merge-v0's road with denser traffic (`ContinuousMergeEnv`'s keys): merge-v0's
+        # own 3 + 1 vehicles leave every ego nearly alone.
+        env_config={
+            "neighbour_vehicles_connected_lanes": True,
+            "main_vehicles": 8,
+            "ramp_vehicles": 3,
+        },
         duration_s=40.0,
         goal_x_m=370.0,
         success_at_time_limit=False,
@@ -179,19 +205,72 @@ def make_env(scenario: Scenario, render_mode: str | None = None, **config: Any):
 class ContinuousMergeEnv(MergeEnv):
     """merge-v0 (`highway_env.envs.merge_env.MergeEnv`) for a continuous-action ego: its
     reward's lane-change term tests `action in [0, 2]`, which only a discrete action
-    can answer, so that term is 0 here (the reward is not used by cidjax)."""
+    can answer, so that term is 0 here (the reward is not used by cidjax).
+
+    Two config keys add traffic on merge-v0's road: `main_vehicles` (vehicles on the two
+    main lanes) and `ramp_vehicles` (on the on-ramp). None for both (the default) is
+    merge-v0's own traffic (3 on the main road, 1 on the ramp); otherwise the main
+    vehicles spread over x in [0, 145] m, alternating lanes at least `MIN_GAP_M` apart
+    and clear of the ego, at 27-31 m/s, and the ramp vehicles over the ramp's
+    [40, 140] m at 18-22 m/s heading for 30 m/s, as merge-v0's one ramp vehicle does.
+    """
+
+    MIN_GAP_M = 14.0
+    """m between two vehicles' positions in one lane (centre to centre) when placed."""
+
+    @classmethod
+    def default_config(cls) -> dict:
+        config = super().default_config()
+        config.update({"main_vehicles": None, "ramp_vehicles": None})
+        return config
 
     def _rewards(self, action) -> dict[str, float]:
         del action
         return super()._rewards(None)
+
+    def _make_vehicles(self) -> None:
+        main, ramp = self.config["main_vehicles"], self.config["ramp_vehicles"]
+        if main is None and ramp is None:
+            super()._make_vehicles()
+            return
+        main, ramp = main or 0, ramp or 0
+        for name, value in (("main_vehicles", main), ("ramp_vehicles", ramp)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise UserError(f"{name} must be a non-negative integer, got {value!r}")
+        road, rng = self.road, self.np_random
+        ego = self.action_type.vehicle_class(
+            road, road.network.get_lane(("a", "b", 1)).position(30.0, 0.0), speed=30.0
+        )
+        road.vehicles.append(ego)
+        self.vehicle = ego
+        other = utils.class_from_path(self.config["other_vehicles_type"])
+        taken: dict[tuple, list[float]] = {("a", "b", 1): [30.0]}
+
+        def place(lane_index: tuple, low: float, high: float, speed: float):
+            """A vehicle at a free position of `lane_index` in [low, high] m (None if
+            50 draws found none)."""
+            lane = road.network.get_lane(lane_index)
+            for _ in range(50):
+                s = float(rng.uniform(low, high))
+                if all(abs(s - t) >= self.MIN_GAP_M for t in taken.get(lane_index, [])):
+                    taken.setdefault(lane_index, []).append(s)
+                    vehicle = other(road, lane.position(s, 0.0), speed=speed)
+                    road.vehicles.append(vehicle)
+                    return vehicle
+            return None
+
+        for i in range(main):
+            place(("a", "b", i % 2), 0.0, 145.0, float(rng.uniform(27.0, 31.0)))
+        for _ in range(ramp):
+            vehicle = place(("j", "k", 0), 40.0, 140.0, float(rng.uniform(18.0, 22.0)))
+            if vehicle is not None:
+                vehicle.target_speed = 30.0
 
 
 def check_vehicle_type(path: str | None) -> None:
     """Refuse an `other_vehicles_type` that does not import (UserError naming it)."""
     if path is None:
         return
-    from highway_env import utils
-
     try:
         cls = utils.class_from_path(path)
     except (ImportError, AttributeError, ValueError) as error:
@@ -308,6 +387,7 @@ class HighwayEnvWorld:
         self.ego_accel = 0.0
         self.slots: list[Any] = [ego_vehicle] + [None] * (self.num_vehicles - 1)
         self.cooling: set[int] = set()
+        self.stuck_s: dict[int, float] = {}
         self.crashed = False
         return self.observe()
 
@@ -403,6 +483,7 @@ class HighwayEnvWorld:
             if terminated or self.ego.crashed:
                 break
         self.time_s += STEP_SECONDS
+        self._clear_stuck()
         self.crashed = bool(self.ego.crashed)
         if self.crashed:
             outcome = "collision"
@@ -413,6 +494,27 @@ class HighwayEnvWorld:
         else:
             outcome = "running"
         return StepReport(self.crashed, outcome != "running", outcome, executed)
+
+    def _clear_stuck(self) -> None:
+        """Take off the road each other car that has been crashed, or has crept (below
+        `STUCK_SPEED`) behind an obstacle or a crashed car (`vehicles.blocked_ahead`),
+        for `STUCK_REMOVE_S`. highway-env never clears a crash and its cars never change
+        lanes from a standstill, so either would block a lane, and every ego that
+        yields to it, for the rest of the episode; SUMO's `time-to-teleport` clears
+        stuck vehicles the same way. The ego is never removed: its crash ends the
+        episode."""
+        road = self.env.unwrapped.road
+        stuck: dict[int, float] = {}
+        for vehicle in list(road.vehicles):
+            if vehicle is self.ego:
+                continue
+            blocked = abs(float(vehicle.speed)) < STUCK_SPEED and blocked_ahead(road, vehicle)
+            if vehicle.crashed or blocked:
+                stuck[id(vehicle)] = self.stuck_s.get(id(vehicle), 0.0) + STEP_SECONDS
+                if stuck[id(vehicle)] >= STUCK_REMOVE_S - 1e-9:
+                    road.vehicles.remove(vehicle)
+                    del stuck[id(vehicle)]
+        self.stuck_s = stuck
 
     def _ego_action(self, plan: EgoPlan, tau: float) -> np.ndarray:
         """The normalised `ContinuousAction` [acceleration, steering] of one sub-step."""

@@ -60,7 +60,7 @@ class HighwaySettings:
     """What to run in highway-env and where to write it.
 
     Attributes:
-      scenario: a name of `adapter.SCENARIOS` (highway, merge).
+      scenario: a name of `adapter.SCENARIOS` (highway, merge, merge-dense).
       traffic: a name of `adapter.TRAFFIC` (erratic: 30 % erratic cidjax styles; normal).
       planners: cidjax planner names and/or `ENV_EGOS` names, in table order.
       episodes, seed, out_dir: as `cidjax.evaluation.EvalSettings`.
@@ -314,7 +314,8 @@ def evaluate(
         "planner_order": list(settings.planners),
         "highway_env_version": importlib.metadata.version("highway-env"),
     }
-    title = f"highway-env {meta['env_id']}, {settings.traffic} traffic, seed {settings.seed}"
+    road = meta["env_id"] if settings.scenario in ("highway", "merge") else settings.scenario
+    title = f"highway-env {road}, {settings.traffic} traffic, seed {settings.seed}"
     paths = write_report(
         settings.out_dir, summaries, meta, planner_order=list(settings.planners), title=title
     )

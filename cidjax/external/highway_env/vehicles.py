@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 from highway_env.vehicle.behavior import IDMVehicle
+from highway_env.vehicle.objects import Obstacle
 
 from cidjax.types import Style
 from cidjax.world.config import WorldConfig, default_world_config
@@ -58,6 +59,16 @@ def _uniform(rng, bounds) -> float:
     if rng is None:
         return 0.5 * (lo + hi)
     return float(rng.uniform(lo, hi))
+
+
+def blocked_ahead(road, vehicle, within_m: float = 20.0) -> bool:
+    """Whether the next thing ahead of `vehicle` in its lane, within `within_m` m, is an
+    obstacle (the end of merge-v0's merge lane) or a crashed car: what a car can stand
+    behind for ever, since highway-env's `IDMVehicle` never changes lanes below 1 m/s."""
+    front, _ = road.neighbour_vehicles(vehicle)
+    if front is None or vehicle.lane_distance_to(front) > within_m:
+        return False
+    return isinstance(front, Obstacle) or bool(getattr(front, "crashed", False))
 
 
 def steering_for_lateral_speed(vehicle, lateral_speed: float, lane_heading: float) -> float:
