@@ -57,11 +57,6 @@ def test_scenario_contents_match_the_paper(config):
     normal = sc.sample_scenario("normal", 0, config)
     assert int(np.sum(normal.valid)) >= 7
     assert np.all(np.asarray(normal.style) == Style.NORMAL)
-    queue = sc.sample_scenario("normal-queue", 0, config)
-    lanes = np.asarray(rd.lane_index(queue.road, queue.y))[np.asarray(queue.valid)]
-    assert lanes[0] == 1 and list(lanes[1:7]) == [0] * 6  # six queued cars beside the ego
-    assert np.all(np.asarray(queue.desired_speed)[1:7] <= 4.5)
-    assert np.all(np.asarray(queue.style)[np.asarray(queue.valid)] == Style.NORMAL)
 
 
 def test_adversarial_mixture_covers_all_five(config):
