@@ -285,10 +285,10 @@ class SumoWorld:
         # A <vehicle> element has no length or width (SUMO takes them from the vType, 5 m
         # by 1.8 m by default, and ignores the attributes): set each vehicle's own.
         inserted = set(tc.vehicle.getIDList())
-        for i in np.nonzero(host.valid)[0]:
-            if vehicle_id(int(i)) in inserted:
-                tc.vehicle.setLength(vehicle_id(int(i)), float(host.length[i]))
-                tc.vehicle.setWidth(vehicle_id(int(i)), float(host.width[i]))
+        for slot in range(v):
+            if host.valid[slot] and vehicle_id(slot) in inserted:
+                tc.vehicle.setLength(vehicle_id(slot), float(host.length[slot]))
+                tc.vehicle.setWidth(vehicle_id(slot), float(host.width[slot]))
         tc.vehicle.setSpeedMode(EGO_ID, 0)
         tc.vehicle.setLaneChangeMode(EGO_ID, 0)
         self.sumo_s += time.perf_counter() - t0
