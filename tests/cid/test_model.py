@@ -416,9 +416,13 @@ def test_a_nearer_lateral_threat_does_not_hide_a_slower_leader_in_the_lane():
     assert int(leader.index[0]) == 1
     np.testing.assert_allclose(v1[0], min(behind_leader, 13.0), rtol=1e-5)
     np.testing.assert_allclose(d_safe[0], CFG.ego.d_safe)
-    # With the threat slower than what the leader allows, the threat sets the speed.
-    slow = scene([(50.0, 1.5, 12.0), (80.0, 1.5, 12.0), (60.0, 4.5, 2.0)], styles=[N, N, LAT])
+    # With the threat slower than what the leader allows, the threat sets the speed
+    # (eq. 3 behind it, with the d_safe of a laterally erratic leader).
+    slow = scene([(50.0, 1.5, 12.0), (80.0, 1.5, 12.0), (75.0, 4.5, 2.0)], styles=[N, N, LAT])
     params, root = _root(slow)
-    v1, leader, _ = model.end_speeds(CFG, params, root)
+    v1, leader, d_safe = model.end_speeds(CFG, params, root)
+    threat_d_safe = CFG.ego.d_safe + CFG.ego.d_safe_lat_erratic
+    behind_threat = np.sqrt(4.0 + 2 * CFG.ego.a_max * (25.0 - 4.5 - threat_d_safe))
     assert int(leader.index[0]) == 2
-    assert float(v1[0]) < 8.0
+    np.testing.assert_allclose(d_safe[0], threat_d_safe)
+    np.testing.assert_allclose(v1[0], behind_threat, rtol=1e-5)

@@ -508,8 +508,9 @@ class HighwayEnvWorld:
         for vehicle in list(road.vehicles):
             if vehicle is self.ego:
                 continue
-            blocked = abs(float(vehicle.speed)) < STUCK_SPEED and blocked_ahead(road, vehicle)
-            if vehicle.crashed or blocked:
+            if vehicle.crashed or (
+                abs(float(vehicle.speed)) < STUCK_SPEED and blocked_ahead(road, vehicle)
+            ):
                 stuck[id(vehicle)] = self.stuck_s.get(id(vehicle), 0.0) + STEP_SECONDS
                 if stuck[id(vehicle)] >= STUCK_REMOVE_S - 1e-9:
                     road.vehicles.remove(vehicle)

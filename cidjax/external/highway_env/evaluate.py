@@ -314,8 +314,10 @@ def evaluate(
         "planner_order": list(settings.planners),
         "highway_env_version": importlib.metadata.version("highway-env"),
     }
-    road = meta["env_id"] if settings.scenario in ("highway", "merge") else settings.scenario
-    title = f"highway-env {road}, {settings.traffic} traffic, seed {settings.seed}"
+    title = (
+        f"highway-env {settings.scenario} ({meta['env_id']}), {settings.traffic} traffic, "
+        f"seed {settings.seed}"
+    )
     paths = write_report(
         settings.out_dir, summaries, meta, planner_order=list(settings.planners), title=title
     )
