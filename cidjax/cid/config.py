@@ -211,6 +211,9 @@ class CIDConfig:
         collision (`model.lane_change_conflict`); 0 = no check.
     lane_change_margin: a lane change must beat LANE_KEEP's lower bound by this much
         (reward units) to be chosen; 0 = DESPOT's rule (best lower bound).
+    lane_change_rear_gap: m; a lane change may not start while a vehicle in the target
+        lane is beside the ego or behind it with less than this gap between its front
+        bumper and the ego's rear (`model.lane_change_blocked`); None = no such rule.
     obs_position_resolution (m), obs_speed_resolution (m/s): the observation key's grid.
     predictor, ego, reward, proposal: the model's sections (see their classes).
     """
@@ -221,6 +224,7 @@ class CIDConfig:
     leaf_tail_steps: int = 0
     leaf_conflict_steps: int = 0
     lane_change_margin: float = 0.0
+    lane_change_rear_gap: float | None = None
     obs_position_resolution: float = 2.0
     obs_speed_resolution: float = 1.0
     predictor: PredictorConfig = PredictorConfig()
@@ -280,6 +284,8 @@ class CIDConfig:
                 f"depth + leaf_tail_steps ({self.value_steps})"
             )
         _check("CIDConfig", {"lane_change_margin": self.lane_change_margin}, "non-negative")
+        if self.lane_change_rear_gap is not None:
+            _check("CIDConfig", {"lane_change_rear_gap": self.lane_change_rear_gap}, "non-negative")
         _check(
             "CIDConfig",
             {
@@ -306,6 +312,7 @@ FLAT_SETTINGS: dict[str, tuple[str | None, str]] = {
     "leaf_tail_steps": (None, "leaf_tail_steps"),
     "leaf_conflict_steps": (None, "leaf_conflict_steps"),
     "lane_change_margin": (None, "lane_change_margin"),
+    "lane_change_rear_gap": (None, "lane_change_rear_gap"),
     "obs_position_resolution": (None, "obs_position_resolution"),
     "obs_speed_resolution": (None, "obs_speed_resolution"),
     # predictor

@@ -136,17 +136,42 @@ class CIDState:
 
 
 def legal_actions(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Array:
-    """bool[3]: which `Action`s the road allows for the ego now (paper: context prunes).
+    """bool[3]: which `Action`s the road and the traffic allow for the ego now (paper:
+    context prunes).
 
     LANE_KEEP is always legal; a lane change is legal when the neighbouring lane exists at
-    the ego's position and still exists where the manoeuvre would end (x + v * T_lc).
+    the ego's position and still exists where the manoeuvre would end (x + v * T_lc), and
+    (with `config.lane_change_rear_gap`) no car there blocks it (`lane_change_blocked`).
     """
     road = params.road
     lane = road_lib.lane_index(road, state.y[0])
     x_end = state.x[0] + state.speed[0] * config.predictor.lane_change_time
     target = lane + LANE_OFFSET
     ok = road_lib.lane_exists(road, target, state.x[0]) & road_lib.lane_exists(road, target, x_end)
+    if config.lane_change_rear_gap is not None:
+        ok = ok & ~lane_change_blocked(params, state, target, config.lane_change_rear_gap)
     return ok.at[Action.LANE_KEEP].set(True)
+
+
+def lane_change_blocked(
+    params: CIDParams, state: CIDState, target: jax.Array, rear_gap: float
+) -> jax.Array:
+    """bool[...] for lanes `target` (int32[...]): a valid exo-vehicle in that lane (by
+    its observed y, not its hidden intent) is beside the ego, or behind it with less
+    than `rear_gap` m from its front bumper to the ego's rear bumper (all m).
+
+    Why: MOBIL's safety test on the new follower, in its simplest form. The planners' leaf
+    check (`lane_change_conflict`) moves the other cars at constant speed, so a car almost
+    beside the ego looked clear as long as the ego was faster; in SUMO the ego then braked
+    for its new leader, the car behind did not yield, and the two touched (docs/sumo.md).
+    """
+    lane = road_lib.lane_index(params.road, state.y)
+    others = params.valid & (jnp.arange(state.x.shape[0]) > 0)
+    half = 0.5 * params.length
+    ego_front = state.x[0] + half[0]
+    ego_rear = state.x[0] - half[0] - rear_gap
+    overlaps = (state.x - half < ego_front) & (state.x + half > ego_rear) & others
+    return jnp.any((lane == target[..., None]) & overlaps, -1)
 
 
 def ego_target_lane(params: CIDParams, state: CIDState, action: jax.Array) -> jax.Array:

@@ -296,6 +296,32 @@ def test_illegal_actions_are_masked_by_the_road():
     assert model.legal_actions(CFG, params, root).tolist() == [True, False, False]
 
 
+@pytest.mark.parametrize(
+    ("other_x", "blocked"),
+    [
+        (48.8, True),  # centre 1.2 m behind: beside the ego (SUMO's cut-in, docs/sumo.md)
+        (54.0, True),  # centre 4 m ahead: its rear is still beside the ego's front
+        (44.0, True),  # 1.5 m from its front bumper to the ego's rear: closer than 2 m
+        (43.0, False),  # 2.5 m behind
+        (55.0, False),  # fully ahead
+    ],
+)
+def test_a_lane_change_may_not_start_beside_a_car_in_the_target_lane(other_x, blocked):
+    """Ego at x = 50 m in lane 0, one car in lane 1; both 4.5 m long, rear gap 2 m."""
+    inputs = scene([(50.0, 1.5, 13.0), (other_x, 4.5, 11.2)], num_lanes=2)
+    params, root = _root(inputs)
+    gated = with_settings(CFG, {"lane_change_rear_gap": 2.0})
+    assert model.legal_actions(gated, params, root).tolist() == [True, not blocked, False]
+    assert model.legal_actions(CFG, params, root).tolist() == [True, True, False]
+
+
+def test_a_car_beside_in_the_ego_lane_does_not_block_a_lane_change():
+    inputs = scene([(50.0, 1.5, 13.0), (49.0, 1.5, 11.0)], num_lanes=2)
+    params, root = _root(inputs)
+    gated = with_settings(CFG, {"lane_change_rear_gap": 2.0})
+    assert model.legal_actions(gated, params, root).tolist() == [True, True, False]
+
+
 @pytest.fixture(scope="module")
 def close_erratic():
     """Ego 7 m (centres) behind a longitudinally erratic car; a laterally erratic one ahead
