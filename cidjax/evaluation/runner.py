@@ -40,7 +40,13 @@ from cidjax.world.config import WorldConfig, default_world_config, save_world_co
 from cidjax.world.export import lane_changes, steps_run, trim_record
 from cidjax.world.types import EpisodeRecord, Outcome
 
-SUITES = ("adversarial", "normal", "normal-dense", *(f"scenario-{i}" for i in range(1, 6)))
+SUITES = (
+    "adversarial",
+    "normal",
+    "normal-dense",
+    "normal-queue",
+    *(f"scenario-{i}" for i in range(1, 6)),
+)
 """Suites `cidjax evaluate --suite` accepts."""
 
 OUTCOME_NAMES = {

@@ -222,6 +222,7 @@ def _world_scenario(key, styles, roads, spec: DatasetSpec):
         switch_time_s=jnp.full((v,), jnp.inf),
         desired_speed=jnp.concatenate([jnp.full((1,), jnp.nan), desired]),
         intensity=jnp.concatenate([jnp.ones((1,)), intensity]),
+        keeps_lane=jnp.zeros((v,), bool),
     )
 
 

@@ -85,6 +85,7 @@ def sample_driver_params(key, scenario: ScenarioParams, config: WorldConfig) -> 
     else:
         zeros = jnp.zeros(shape, jnp.float32)
         values |= {"lane_bias": zeros, "wander_std": zeros, "accel_noise_std": zeros}
+    values["lc_threshold"] = jnp.where(scenario.keeps_lane, jnp.inf, values["lc_threshold"])
     return DriverParams(desired_speed=desired, intensity=scenario.intensity, **values)
 
 

@@ -67,6 +67,7 @@ _VEHICLE_KEYS = {
     "y_offset",
     "length",
     "width",
+    "keeps_lane",
 }
 _COMMON_KEYS = {"name", "description", "kind"}
 _KIND_KEYS = {
@@ -169,6 +170,9 @@ def _validate(scenario: Scenario) -> None:
             for key, value in vehicle.items():
                 if key in ("style", "style_after"):
                     _style_code(value, f"{where}.{key}")
+                elif key == "keeps_lane":
+                    if not isinstance(value, bool):
+                        raise UserError(f"{where}.keeps_lane must be true or false, got {value!r}")
                 else:
                     _validate_value(value, f"{where}.{key}")
     elif scenario.kind == "mixture":
@@ -297,11 +301,14 @@ class _Vehicle:
     y_offset: float = 0.0
     length: float = DEFAULT_LENGTH
     width: float = DEFAULT_WIDTH
+    keeps_lane: bool = False
 
 
 def _vehicle_from_spec(spec: dict, rng, road: rd.Road, ego: bool) -> _Vehicle:
     values = {
-        key: _draw(value, rng) for key, value in spec.items() if key not in ("style", "style_after")
+        key: _draw(value, rng)
+        for key, value in spec.items()
+        if key not in ("style", "style_after", "keeps_lane")
     }
     vehicle = _Vehicle(
         x=float(values["x"]),
@@ -316,6 +323,7 @@ def _vehicle_from_spec(spec: dict, rng, road: rd.Road, ego: bool) -> _Vehicle:
         for key in ("switch_time_s", "desired_speed", "intensity", "length", "width"):
             if key in values:
                 setattr(vehicle, key, float(values[key]))
+        vehicle.keeps_lane = spec.get("keeps_lane", False)
     return vehicle
 
 
@@ -375,7 +383,7 @@ def build_scenario_params(
     """Validate vehicles (index 0 = ego) on `road` and pack them into `ScenarioParams`.
 
     Each vehicle is a `dict` with keys x, lane, speed and optionally style, style_after,
-    switch_time_s, desired_speed, intensity, y_offset, length, width (units as in
+    switch_time_s, desired_speed, intensity, y_offset, length, width, keeps_lane (units as in
     `ScenarioParams`), or an internal record. Raises `ValueError` naming the field.
     """
     records = [
@@ -411,6 +419,8 @@ def build_scenario_params(
             raise UserError(f"{where}.lane={v.lane} does not exist at x={v.x} m")
         if abs(v.y_offset) > 0.5 * lane_width:
             raise UserError(f"{where}.y_offset must be within +-{0.5 * lane_width} m")
+        if not isinstance(v.keeps_lane, bool):
+            raise UserError(f"{where}.keeps_lane must be true or false, got {v.keeps_lane!r}")
     x = np.array([v.x for v in records], np.float32)
     y = np.array([(v.lane + 0.5) * lane_width + v.y_offset for v in records], np.float32)
     length = np.array([v.length for v in records], np.float32)
@@ -452,6 +462,7 @@ def build_scenario_params(
             [math.nan] + [v.desired_speed for v in records[1:]], math.nan, np.float32
         ),
         intensity=pad([1.0] + [v.intensity for v in records[1:]], 1.0, np.float32),
+        keeps_lane=pad([False] + [v.keeps_lane for v in records[1:]], False, bool),
     )
 
 
@@ -463,6 +474,7 @@ def _record(spec: dict, index: int, name: str) -> _Vehicle:
     for key in ("switch_time_s", "desired_speed", "intensity", "y_offset", "length", "width"):
         if key in spec:
             setattr(vehicle, key, float(spec[key]))
+    vehicle.keeps_lane = spec.get("keeps_lane", False)
     if "style" in spec:
         vehicle.style = _style_code(spec["style"], f"{where}.style")
     if "style_after" in spec:

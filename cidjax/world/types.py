@@ -30,8 +30,9 @@ class DriverParams:
     """Per-vehicle driver parameters, sampled at reset from the style config ranges.
 
     All f32[V]. IDM (Treiber): `desired_speed` m/s, `time_headway` s, `min_gap` m,
-    `max_accel` m/s^2, `comfort_decel` m/s^2. MOBIL: `politeness` [-],
-    `lc_threshold` m/s^2, `safe_decel` m/s^2, `lc_duration` s (normal lane change).
+    `max_accel` m/s^2, `comfort_decel` m/s^2. MOBIL: `politeness` [-], `lc_threshold`
+    m/s^2 (inf: never, `ScenarioParams.keeps_lane`), `safe_decel` m/s^2, `lc_duration` s
+    (normal lane change).
     Lateral tracking: `lat_omega` rad/s (natural frequency of the lateral controller).
     Longitudinally erratic: `lon_event_rate` 1/s, `lon_brake` m/s^2 (> 0, hard braking),
     `lon_boost` m/s^2 (hard acceleration), `lon_speed_lo`, `lon_speed_hi` (fractions of
@@ -85,6 +86,8 @@ class ScenarioParams:
         style, style_after: int32[V] `Style` codes; switch_time_s f32[V] s (inf = never).
         desired_speed: f32[V] m/s (NaN: sample from the normal range x speed limit).
         intensity: f32[V] scale of the erratic magnitudes and rates (1 = as configured).
+        keeps_lane: bool[V] drivers that never start a lane change of their own (MOBIL's
+            decisions; erratic manoeuvres are unchanged): a queue waiting for an exit.
     """
 
     road: Road
@@ -99,6 +102,7 @@ class ScenarioParams:
     switch_time_s: jax.Array
     desired_speed: jax.Array
     intensity: jax.Array
+    keeps_lane: jax.Array
 
 
 @flax.struct.dataclass

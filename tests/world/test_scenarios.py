@@ -2,12 +2,14 @@
 
 import dataclasses
 
+import jax
 import numpy as np
 import pytest
 import yaml
 
 from cidjax import road as rd
 from cidjax.types import Style
+from cidjax.world import env
 from cidjax.world import scenarios as sc
 from cidjax.world.config import (
     load_world_config,
@@ -57,6 +59,31 @@ def test_scenario_contents_match_the_paper(config):
     normal = sc.sample_scenario("normal", 0, config)
     assert int(np.sum(normal.valid)) >= 7
     assert np.all(np.asarray(normal.style) == Style.NORMAL)
+    queue = sc.sample_scenario("normal-queue", 0, config)
+    lanes = np.asarray(rd.lane_index(queue.road, queue.y))[np.asarray(queue.valid)]
+    assert lanes[0] == 1 and list(lanes[1:9]) == [0] * 8  # eight queued cars beside the ego
+    assert list(np.asarray(queue.keeps_lane)[:10]) == [False] + [True] * 8 + [False]
+    assert np.all(np.asarray(queue.style)[np.asarray(queue.valid)] == Style.NORMAL)
+
+
+def test_keeps_lane_turns_off_mobil_and_leaves_the_other_draws(config):
+    """A `keeps_lane` driver never clears MOBIL's threshold; every other draw is as without
+    the flag (so the scenarios without it keep their episodes)."""
+    vehicles = [
+        {"x": 20.0, "lane": 0},
+        {"x": 60.0, "lane": 0, "style": "NORMAL", "keeps_lane": True},
+        {"x": 60.0, "lane": 1, "style": "NORMAL"},
+    ]
+    with_flag = sc.build_scenario_params(ROAD, vehicles, config)
+    without = sc.build_scenario_params(
+        ROAD, [vehicles[0], {**vehicles[1], "keeps_lane": False}, vehicles[2]], config
+    )
+    key = jax.random.key(3)
+    a = env.sample_driver_params(key, with_flag, config)
+    b = env.sample_driver_params(key, without, config)
+    assert np.isinf(a.lc_threshold[1]) and np.isfinite(b.lc_threshold[1])
+    np.testing.assert_array_equal(np.delete(a.lc_threshold, 1), np.delete(b.lc_threshold, 1))
+    np.testing.assert_array_equal(a.desired_speed, b.desired_speed)
 
 
 def test_adversarial_mixture_covers_all_five(config):
@@ -88,6 +115,7 @@ ROAD = rd.make_road(2)
         ),
         ([{"x": 20.0, "lane": 0, "colour": "red"}], "unknown key"),
         ([{"x": 20.0, "lane": 0}, {"x": 60.0, "lane": 1, "desired_speed": 0.0}], "desired_speed"),
+        ([{"x": 20.0, "lane": 0}, {"x": 60.0, "lane": 1, "keeps_lane": 1}], "true or false"),
     ],
 )
 def test_bad_vehicles_name_the_field(config, vehicles, match):
@@ -124,6 +152,10 @@ BASE = {
         ({"ego": {"lane": 0}}, "missing key.*'x'"),
         ({"kind": "zoo"}, "kind must be one of"),
         ({"vehicles": [{"style": "NORMAL", "lane": 1, "x": {"uniform": [5]}}]}, "uniform"),
+        (
+            {"vehicles": [{"style": "NORMAL", "lane": 1, "x": 60.0, "keeps_lane": "yes"}]},
+            "keeps_lane must be true or false",
+        ),
     ],
 )
 def test_bad_scenario_files(tmp_path, patch, match):

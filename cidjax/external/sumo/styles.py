@@ -70,6 +70,10 @@ LAT_MAX_SPEED = 4.0
 1.2 s peaks at 3.9 m/s)."""
 NORMAL_LC_MODE = 0b011001010101
 """SUMO's default lane-change mode (1621), restored when a driver turns normal."""
+KEEPS_LANE_LC_MODE = 0b011000000000
+"""Lane-change mode of a driver that keeps its lane (`keeps_lane` in a scenario; 1536):
+no strategic, cooperative, speed-gain or keep-right changes; sublane motion within the
+lane and TraCI's requests as in the default mode."""
 LAT_ERRATIC_LC_MODE = 0b010000010001
 """Lane-change mode of a laterally erratic driver (1041): SUMO's strategic and
 speed-gain changes (with the assertive, uncooperative parameters above) and its sublane

@@ -247,6 +247,13 @@ class SumoWorld:
                     self.config,
                 )
                 self.styles_now[i] = driver.style
+                if host.keeps_lane[i] and not (
+                    driver.style == Style.NORMAL and driver.style_after == Style.NORMAL
+                ):
+                    raise UserError(
+                        f"scenario {where}: keeps_lane is supported in SUMO for drivers that "
+                        "are NORMAL throughout only (style and style_after)"
+                    )
                 attrs["speedFactor"] = f"{styles.speed_factor(driver, limit):.4f}"
                 if driver.style == Style.NORMAL and driver.style_after == Style.NORMAL:
                     attrs["type"] = styles.NORMAL_DIST
@@ -289,6 +296,8 @@ class SumoWorld:
             if host.valid[slot] and vehicle_id(slot) in inserted:
                 tc.vehicle.setLength(vehicle_id(slot), float(host.length[slot]))
                 tc.vehicle.setWidth(vehicle_id(slot), float(host.width[slot]))
+                if host.keeps_lane[slot]:
+                    tc.vehicle.setLaneChangeMode(vehicle_id(slot), styles.KEEPS_LANE_LC_MODE)
         tc.vehicle.setSpeedMode(EGO_ID, 0)
         tc.vehicle.setLaneChangeMode(EGO_ID, 0)
         self.sumo_s += time.perf_counter() - t0
