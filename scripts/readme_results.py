@@ -2,10 +2,11 @@
 
 The table sits in README.md between the markers `<!-- results:begin -->` and
 `<!-- results:end -->` and is made only from `results/adversarial/summary.json` and
-`results/normal/summary.json` (Tables II and III of the paper) and
+`results/normal/summary.json` (Tables II and III of the paper),
 `results/normal-dense/summary.json` (dense normal traffic where caution costs time; its
 timeouts are shown, since a planner stuck at a lane end is not counted in the travel
-time), each written by `cidjax evaluate --config configs/evaluation/paper.yaml --suite
+time) and `results/normal-queue/summary.json` (a queue beside the ego's free lane), each
+written by `cidjax evaluate --config configs/evaluation/paper.yaml --suite
 SUITE`, so that the README never shows a figure that the tracked results do not hold.
 
     python scripts/readme_results.py           # rewrite the table in README.md
@@ -22,7 +23,7 @@ from pathlib import Path
 from cidjax.io import atomic_write_text
 
 ROOT = Path(__file__).resolve().parent.parent
-SUITES = ("adversarial", "normal", "normal-dense")
+SUITES = ("adversarial", "normal", "normal-dense", "normal-queue")
 WITH_TIMEOUTS = ("normal-dense",)
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 LABELS = {"cid-despot": "cid-despot (no IS)"}

@@ -41,6 +41,7 @@ def test_a_table_from_two_summaries_replaces_only_the_marked_block(tmp_path):
         "adversarial": (2, 70.0),
         "normal": (0, 40.0),
         "normal-dense": (0, 60.0),
+        "normal-queue": (0, 36.0),
     }.items():
         (tmp_path / suite).mkdir()
         (tmp_path / suite / "summary.json").write_text(json.dumps(_summary(hits, travel)))
@@ -54,7 +55,8 @@ def test_a_table_from_two_summaries_replaces_only_the_marked_block(tmp_path):
     row = (
         "| cid | 2 / 10 [0.00, 0.30] | 70.0 [69.0, 71.0] | 0 / 10 [0.00, 0.30] | 40.0 [39.0, 41.0]"
     )
-    assert row + " | 0 / 10 [0.00, 0.30] | 60.0 [59.0, 61.0] | 1 |" in text
+    dense = " | 0 / 10 [0.00, 0.30] | 60.0 [59.0, 61.0] | 1"
+    assert row + dense + " | 0 / 10 [0.00, 0.30] | 36.0 [35.0, 37.0] |" in text
     assert text.endswith("<!-- results:end -->\nbottom\n")
     assert readme_results.main([*args, "--check"]) == 0
 
