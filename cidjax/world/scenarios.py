@@ -89,6 +89,11 @@ class Scenario:
     spec: dict
 
 
+def _check_flag(value: Any, where: str) -> None:
+    if not isinstance(value, bool):
+        raise UserError(f"{where} must be true or false, got {value!r}")
+
+
 def _check_keys(data: Any, allowed: set[str], where: str, required: set[str] = frozenset()):
     if not isinstance(data, dict):
         raise UserError(f"{where} must be a mapping, got {type(data).__name__}")
@@ -171,8 +176,7 @@ def _validate(scenario: Scenario) -> None:
                 if key in ("style", "style_after"):
                     _style_code(value, f"{where}.{key}")
                 elif key == "keeps_lane":
-                    if not isinstance(value, bool):
-                        raise UserError(f"{where}.keeps_lane must be true or false, got {value!r}")
+                    _check_flag(value, f"{where}.keeps_lane")
                 else:
                     _validate_value(value, f"{where}.{key}")
     elif scenario.kind == "mixture":
@@ -419,8 +423,7 @@ def build_scenario_params(
             raise UserError(f"{where}.lane={v.lane} does not exist at x={v.x} m")
         if abs(v.y_offset) > 0.5 * lane_width:
             raise UserError(f"{where}.y_offset must be within +-{0.5 * lane_width} m")
-        if not isinstance(v.keeps_lane, bool):
-            raise UserError(f"{where}.keeps_lane must be true or false, got {v.keeps_lane!r}")
+        _check_flag(v.keeps_lane, f"{where}.keeps_lane")
     x = np.array([v.x for v in records], np.float32)
     y = np.array([(v.lane + 0.5) * lane_width + v.y_offset for v in records], np.float32)
     length = np.array([v.length for v in records], np.float32)

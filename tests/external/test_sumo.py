@@ -13,7 +13,7 @@ pytest.importorskip("sumo")
 from cidjax import road as rd  # noqa: E402
 from cidjax.cli import main  # noqa: E402
 from cidjax.errors import UserError  # noqa: E402
-from cidjax.external.sumo import network, runtime  # noqa: E402
+from cidjax.external.sumo import network, runtime, styles  # noqa: E402
 from cidjax.external.sumo.world import EGO_ID, SumoWorld, vehicle_id  # noqa: E402
 from cidjax.interface import EgoCommand, SpeedMode  # noqa: E402
 from cidjax.types import Action, Style  # noqa: E402
@@ -199,3 +199,17 @@ def test_sumo_vehicles_have_the_scenario_sizes(world):
         assert tc.getLength(vid) == pytest.approx(world.length[slot], abs=1e-6)
         assert tc.getWidth(vid) == pytest.approx(world.width[slot], abs=1e-6)
     assert world.length[0] != 5.0  # SUMO's default, which an unset size would show
+
+
+def test_keeps_lane_turns_off_sumo_lane_changes_for_normal_drivers_only(world):
+    road = rd.make_road(2, length=700.0, goal_x=650.0)
+    ego = {"x": 50.0, "lane": 0, "speed": 12.0}
+    queued = {"x": 80.0, "lane": 1, "style": "NORMAL", "keeps_lane": True}
+    free = {"x": 120.0, "lane": 1, "style": "NORMAL"}
+    world.reset(_params(road, [ego, queued, free]), 0)
+    tc = world.traci.vehicle
+    assert tc.getLaneChangeMode(vehicle_id(1)) == styles.KEEPS_LANE_LC_MODE
+    assert tc.getLaneChangeMode(vehicle_id(2)) == styles.NORMAL_LC_MODE
+    erratic = {**queued, "style": "LATERALLY_ERRATIC"}
+    with pytest.raises(UserError, match=r"vehicles\[0\]: keeps_lane .* NORMAL throughout"):
+        world.reset(_params(road, [ego, erratic]), 0)

@@ -247,15 +247,14 @@ class SumoWorld:
                     self.config,
                 )
                 self.styles_now[i] = driver.style
-                if host.keeps_lane[i] and not (
-                    driver.style == Style.NORMAL and driver.style_after == Style.NORMAL
-                ):
+                normal_throughout = driver.style == driver.style_after == Style.NORMAL
+                if host.keeps_lane[i] and not normal_throughout:
                     raise UserError(
                         f"scenario {where}: keeps_lane is supported in SUMO for drivers that "
                         "are NORMAL throughout only (style and style_after)"
                     )
                 attrs["speedFactor"] = f"{styles.speed_factor(driver, limit):.4f}"
-                if driver.style == Style.NORMAL and driver.style_after == Style.NORMAL:
+                if normal_throughout:
                     attrs["type"] = styles.NORMAL_DIST
                 else:
                     type_id = f"erratic{i}"
