@@ -48,6 +48,23 @@ still counts as arriving in that lane. The world's cars overshoot the new lane's
 at the end of a lane change (64 normal episodes, 249 changes: median 0.16 m, 99th
 percentile 0.30 m) while the classifier still reports the change."""
 
+ARRIVAL_MIN_MOVE = 0.02
+"""m: an exo-vehicle within `ARRIVAL_MARGIN` of its lane centre counts as arriving only if
+it moved at least this far in its intent's direction over its pose history (0.75 s), or
+is still `ARRIVAL_APPROACH` short of the centre. A car that reports a lane change and
+holds still is waiting to change (stopped at a lane end, or for a gap), not arriving."""
+
+ARRIVAL_APPROACH = 0.3
+"""m: an exo-vehicle this far short of its lane centre, in its intent's direction, is
+arriving there whether or not it moved (a laterally erratic car that paused mid-swerve)."""
+
+MERGE_YIELD_GAP = 3.0
+"""m, bumper to bumper: a car changing into a vehicle's lane leads it only if its rear is
+at least this far ahead of that vehicle's front. Closer, the changing car waits for it:
+MOBIL starts a change only with more than `min_gap` (2-3 m in the world's configs)
+behind it. Without this bound the ego stopped beside the rear of a car waiting at its
+lane's end and each waited for the other (normal-dense episode 17, 200 s)."""
+
 
 @struct.dataclass
 class StyleParams:
@@ -141,7 +158,9 @@ def legal_actions(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.
 
     LANE_KEEP is always legal; a lane change is legal when the neighbouring lane exists at
     the ego's position and still exists where the manoeuvre would end (x + v * T_lc), and
-    (with `config.lane_change_rear_gap`) no car there blocks it (`lane_change_blocked`).
+    (with `config.lane_change_rear_gap`) no car there blocks it (`lane_change_blocked`),
+    and (with `config.lane_change_front_decel`) it does not cut in behind a much slower
+    car (`lane_change_cuts_in`).
     """
     road = params.road
     lane = road_lib.lane_index(road, state.y[0])
@@ -150,7 +169,33 @@ def legal_actions(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.
     ok = road_lib.lane_exists(road, target, state.x[0]) & road_lib.lane_exists(road, target, x_end)
     if config.lane_change_rear_gap is not None:
         ok = ok & ~lane_change_blocked(params, state, target, config.lane_change_rear_gap)
+    if config.lane_change_front_decel is not None:
+        ok = ok & ~lane_change_cuts_in(params, state, target, config.lane_change_front_decel)
     return ok.at[Action.LANE_KEEP].set(True)
+
+
+def lane_change_cuts_in(
+    params: CIDParams, state: CIDState, target: jax.Array, max_decel: float
+) -> jax.Array:
+    """bool[...] for lanes `target` (int32[...]): the ego, at its speed now, would have to
+    brake harder than `max_decel` m/s^2 to match the speed of the nearest valid car ahead
+    in that lane (by its observed y) within the bumper-to-bumper gap: (v_ego - v_lead)^2
+    / (2 gap). A car beside (gap <= 0) counts as needing infinite braking.
+
+    Why: the model's ego may brake at its actuator limit (8 m/s^2), so cutting in at
+    12 m/s 5 m behind a 4.6 m/s queue looked safe; in the human-like world the ego then
+    braked next to the queue's cars, which sit up to 1 m toward its lane, and hit one
+    (normal-queue episode 2), or cut in and out of the queue for a minute (episode 24).
+    """
+    lane = road_lib.lane_index(params.road, state.y)
+    others = params.valid & (jnp.arange(state.x.shape[0]) > 0)
+    candidate = others & (lane == target[..., None])
+    lead = trajectory.find_leader(
+        state.x[0], params.length[0], state.x, params.length, state.speed, candidate
+    )
+    closing = jnp.maximum(state.speed[0] - lead.speed, 0.0)
+    needed = closing**2 / (2.0 * jnp.maximum(lead.gap, 1e-3))
+    return (lead.index >= 0) & ((lead.gap <= 0.0) | (needed > max_decel))
 
 
 def lane_change_blocked(
@@ -238,13 +283,29 @@ def _leaders(
     """The leader of every vehicle (fields [V]) in its current or target lane, and the
     ego's nearest lateral threat ahead (fields []): a vehicle in a lane adjacent to its
     target lane that it believes laterally erratic (P >= lateral_threat_probability),
-    which may swerve in."""
+    which may swerve in.
+
+    A leader is a vehicle whose centre is in one of those two lanes, or an exo-vehicle
+    changing lanes (target lane != its lane) *into* one of them whose rear is at least
+    `MERGE_YIELD_GAP` ahead of the follower's front: the world's drivers yield to a car
+    that moves into their lane, and without this the model's ego drove up to a car
+    merging in ahead of it until it crossed the line (normal-dense episode 52).
+    """
     road = params.road
     lane = road_lib.lane_index(road, state.y)
     v = state.x.shape[0]
     other_lane = lane[None, :]
     in_lane = (other_lane == lane[:, None]) | (other_lane == state.target_lane[:, None])
-    candidate = in_lane & params.valid[None, :] & ~jnp.eye(v, dtype=bool)
+    merging = (state.target_lane != lane) & (jnp.arange(v) > 0)
+    other_target = state.target_lane[None, :]
+    half = 0.5 * params.length
+    gap = (state.x - half)[None, :] - (state.x + half)[:, None]
+    merges_in = (
+        merging[None, :]
+        & ((other_target == lane[:, None]) | (other_target == state.target_lane[:, None]))
+        & (gap >= MERGE_YIELD_GAP)
+    )
+    candidate = (in_lane | merges_in) & params.valid[None, :] & ~jnp.eye(v, dtype=bool)
     leader = trajectory.find_leader(
         state.x, params.length, state.x, params.length, state.speed, candidate
     )
@@ -749,13 +810,18 @@ def initial_state(
     An exo-vehicle's target lane is the next lane centre in its intent's direction: the
     world labels a lane change with its direction until the car settles in the new lane,
     so a car that has crossed into a lane and is not yet `ARRIVAL_MARGIN` past its centre
-    is arriving there, not going on to the next lane (docs/cid.md, "Exo target lanes").
+    is arriving there, not going on to the next lane (docs/cid.md, "Exo target lanes"),
+    unless it holds still near the centre (`ARRIVAL_MIN_MOVE`): then it waits to change.
     A target off the road keeps the current lane.
     """
     road = params.road
     lane = road_lib.lane_index(road, y)
     offset = LANE_OFFSET[intent]
-    arriving = offset * road_lib.distance_to_lane_center(road, y) < ARRIVAL_MARGIN
+    past_centre = offset * road_lib.distance_to_lane_center(road, y)
+    moved = offset * (jnp.asarray(y) - jnp.asarray(hist_y).reshape(HISTORY_STEPS, -1)[0])
+    arriving = (past_centre < ARRIVAL_MARGIN) & (
+        (moved >= ARRIVAL_MIN_MOVE) | (past_centre < -ARRIVAL_APPROACH)
+    )
     target = jnp.where(arriving, lane, lane + offset)
     target = jnp.where(road_lib.lane_exists(road, target, x), target, lane)
     target = target.at[0].set(ego_target_lane_now)

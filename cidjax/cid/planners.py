@@ -96,6 +96,10 @@ def despot_model(config: CIDConfig):
 def _command(config, params, root, action) -> tuple[Any, jax.Array]:
     """The `EgoCommand` for `action` from the root and the eq. 3 end speed it implies.
 
+    `root` is the most likely state (each exo-vehicle's most likely intent), not one
+    sampled scenario: a car most likely merging into the ego's lane is its leader at
+    every step, not at the steps whose first sample says so.
+
     The speed rule is the model's ego rule: when the ego's leader is one the world's ego
     controller also follows (in its current or target lane), `SAFE_DISTANCE` with the
     belief-dependent d_safe, so that the world keeps its own fine-grained TTC loop;
@@ -204,7 +208,12 @@ class CIDPlanner:
         )
         sp = dataclasses.replace(config.search, batch_axis=self.batch_axis)
         out = search(k_search, despot_model(config), sp, params, states, weights)
-        root = jax.tree.map(lambda a: a[0], states)
+        root = belief_lib.root_state(
+            inputs,
+            params,
+            jnp.argmax(intent_probs, -1).astype(jnp.int32),
+            jnp.argmax(style_probs, -1).astype(jnp.int32),
+        )
         action = keep_lane_unless_better(out.action, out.q_lower, config.lane_change_margin)
         command, target = _command(config, params, root, action)
         info = {

@@ -252,25 +252,33 @@ def test_arriving_in_another_lane_keeps_its_lane_term():
 
 def test_exo_target_lane_is_the_next_lane_centre_in_the_intent_direction():
     """A car with a RIGHT intent that has crossed into lane 1 from lane 2 (above lane 1's
-    centre, 4.5 m) is arriving in lane 1, and so is one overshooting that centre by less
-    than ARRIVAL_MARGIN (0.4 m); farther past it, it is heading for lane 0. LEFT mirrors
-    it; a target off the road keeps the lane; KEEP keeps the lane."""
+    centre, 4.5 m) and moves right is arriving in lane 1, and so is one overshooting that
+    centre by less than ARRIVAL_MARGIN (0.4 m); farther past it, it is heading for lane 0.
+    A car that holds still near its centre waits to change: it heads for the next lane
+    unless it is still ARRIVAL_APPROACH (0.3 m) short of the centre. LEFT mirrors it; a
+    target off the road keeps the lane; KEEP keeps the lane."""
     keep, left, right = Intent.LANE_KEEP, Intent.LEFT_LANE_CHANGE, Intent.RIGHT_LANE_CHANGE
-    cases = [  # (exo y m, intent, expected target lane) on a 3-lane road
-        (5.1, right, 1),
-        (4.2, right, 1),
-        (4.0, right, 0),
-        (3.9, left, 1),
-        (4.8, left, 1),
-        (5.0, left, 2),
-        (7.9, left, 2),
-        (1.2, right, 0),
-        (5.1, keep, 1),
+    cases = [  # (exo y m, its lateral motion over the history m, intent, target lane)
+        (5.1, -0.3, right, 1),
+        (4.2, -0.3, right, 1),
+        (4.0, -0.3, right, 0),
+        (3.9, 0.3, left, 1),
+        (4.8, 0.3, left, 1),
+        (5.0, 0.3, left, 2),
+        (7.9, 0.3, left, 2),
+        (1.2, -0.3, right, 0),
+        (5.1, 0.0, keep, 1),
+        (4.5, 0.0, right, 0),
+        (4.2, 0.01, right, 0),
+        (4.5, 0.0, left, 2),
+        (4.9, 0.0, right, 1),
+        (4.0, 0.0, left, 1),
     ]
-    for y, intent, expected in cases:
+    for y, moved, intent, expected in cases:
         inputs = scene([(100.0, 1.5, 10.0), (120.0, y, 10.0)], num_lanes=3)
-        _, root = _root(inputs, intent=[Intent.LANE_KEEP, intent])
-        assert int(root.target_lane[1]) == expected, (y, intent)
+        history_y = inputs.history_y.at[:, 1].add(moved * jnp.linspace(-1.0, 0.0, 4))
+        _, root = _root(inputs.replace(history_y=history_y), intent=[Intent.LANE_KEEP, intent])
+        assert int(root.target_lane[1]) == expected, (y, moved, intent)
 
 
 def test_upper_bound_is_above_rollouts_and_steps_are_deterministic():
@@ -320,6 +328,25 @@ def test_a_car_beside_in_the_ego_lane_does_not_block_a_lane_change():
     params, root = _root(inputs)
     gated = with_settings(CFG, {"lane_change_rear_gap": 2.0})
     assert model.legal_actions(gated, params, root).tolist() == [True, True, False]
+
+
+@pytest.mark.parametrize(
+    ("lead_x", "lead_speed", "blocked"),
+    [
+        (61.0, 4.6, True),  # gap 6.5 m, closing 7.4 m/s: 4.2 m/s^2 needed
+        (66.0, 4.6, False),  # gap 11.5 m: 2.4 m/s^2
+        (61.0, 12.0, False),  # as fast as the ego: no braking
+        (53.0, 12.0, True),  # its rear beside the ego's front
+    ],
+)
+def test_a_lane_change_may_not_cut_in_behind_a_much_slower_car(lead_x, lead_speed, blocked):
+    """Ego at x = 50 m, 12 m/s in lane 1; one car ahead in lane 0; both 4.5 m long; at
+    most 4 m/s^2 of braking behind the target lane's car (normal-queue, human world)."""
+    inputs = scene([(50.0, 4.5, 12.0), (lead_x, 1.5, lead_speed)], num_lanes=2)
+    params, root = _root(inputs)
+    gated = with_settings(CFG, {"lane_change_front_decel": 4.0})
+    assert model.legal_actions(gated, params, root).tolist() == [True, False, not blocked]
+    assert model.legal_actions(CFG, params, root).tolist() == [True, False, True]
 
 
 @pytest.fixture(scope="module")
@@ -413,6 +440,8 @@ def test_config_validation_and_loading():
         config_from_dict(dict(depth=4, leaf_conflict_steps=8))
     with pytest.raises(ValueError, match="leaf_conflict_steps must be an integer >= 0"):
         config_from_dict(dict(leaf_conflict_steps=-1))
+    with pytest.raises(ValueError, match="lane_change_front_decel must be a finite number > 0"):
+        config_from_dict(dict(lane_change_front_decel=0.0))
     shipped = load_config("cid")
     assert shipped.search.num_scenarios >= 100 and shipped.depth * STEP_SECONDS >= 5.0
 
@@ -452,3 +481,29 @@ def test_a_nearer_lateral_threat_does_not_hide_a_slower_leader_in_the_lane():
     assert int(leader.index[0]) == 2
     np.testing.assert_allclose(d_safe[0], threat_d_safe)
     np.testing.assert_allclose(v1[0], behind_threat, rtol=1e-5)
+
+
+def test_a_car_changing_into_the_ego_lane_leads_the_ego():
+    """A stopped car in the next lane, 30 m ahead, is the ego's leader when it changes
+    into the ego's lane (intent RIGHT), not when it keeps its lane; and a car changing
+    into its own lane's neighbour away from the ego is not (normal-dense episode 52:
+    the ego drove up to a car merging in ahead until it crossed the line)."""
+    vehicles = [(50.0, 1.5, 10.0), (80.0, 4.5, 0.0)]
+    merging = scene(vehicles, intents=[[1, 0, 0], [0, 0, 1]], num_lanes=3)
+    params, root = _root(merging)
+    v1, leader, d_safe = model.end_speeds(CFG, params, root)
+    assert int(leader.index[0]) == 1
+    np.testing.assert_allclose(leader.gap[0], 30.0 - 4.5, rtol=1e-5)
+    behind = np.sqrt(2 * CFG.ego.a_max * (30.0 - 4.5 - float(d_safe[0])))
+    assert behind < 10.0
+    np.testing.assert_allclose(v1[0], behind, rtol=1e-5)
+    for intent in ([1, 0, 0], [0, 1, 0]):
+        params, root = _root(scene(vehicles, intents=[[1, 0, 0], intent], num_lanes=3))
+        _, leader, _ = model.end_speeds(CFG, params, root)
+        assert int(leader.index[0]) == -1, intent
+    # Less than MERGE_YIELD_GAP ahead of the ego's front, the changing car waits for the
+    # ego (MOBIL's gap), so the ego does not wait for it.
+    near = [(50.0, 1.5, 1.0), (50.0 + 4.5 + model.MERGE_YIELD_GAP - 0.5, 4.5, 0.0)]
+    params, root = _root(scene(near, intents=[[1, 0, 0], [0, 0, 1]], num_lanes=3))
+    _, leader, _ = model.end_speeds(CFG, params, root)
+    assert int(leader.index[0]) == -1

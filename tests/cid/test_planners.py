@@ -54,6 +54,11 @@ def _situations():
     s["car_beside_in_destination_lane"] = scene(
         [(350.0, 1.5, 11.0), (350.0, 4.5, 11.0)], dest_lane=1, num_vehicles=V
     )
+    # A car stopped 25 m ahead in the next lane, most likely changing into the ego's lane
+    # (normal-dense episode 52: it waited at its lane's end, then merged in ahead).
+    merging = [(50.0, 1.5, 10.0), (75.0, 4.5, 0.0)]
+    s["car_merging_in_ahead"] = scene(merging, intents=[[1, 0, 0], [0.2, 0, 0.8]], num_vehicles=V)
+    s["car_keeping_its_lane_ahead"] = scene(merging, num_vehicles=V)
     # Only normal traffic, several layouts, believed mostly normal (inferred) vs NORMAL.
     layouts = [
         [(50.0, 1.5, 10.0), (80.0, 1.5, 8.0), (60.0, 4.5, 11.0)],
@@ -173,6 +178,18 @@ def test_keeps_lane_and_slows_next_to_a_laterally_erratic_car(decisions):
     # An optimistic view of the same car does not slow down as much.
     _, optimistic, opt_info = _get(decisions, "lat_erratic_alongside_optimistic")
     assert np.all(np.asarray(opt_info["target_speed"]) > target + 2.0)
+
+
+def test_slows_for_a_car_changing_into_its_lane(decisions):
+    """The world's ego controller follows cars in its lanes only, so CID hands it the
+    model's end speed behind the merging car; a car that keeps its lane does not slow it."""
+    inputs, command, info = _get(decisions, "car_merging_in_ahead")
+    target = np.asarray(info["target_speed"])
+    assert np.all(target < float(inputs.obs.speed[0]) - 1.0), target
+    assert np.all(np.asarray(command.speed_mode) == SpeedMode.TARGET_SPEED)
+    np.testing.assert_allclose(np.asarray(command.speed_value), target)
+    _, _, keep_info = _get(decisions, "car_keeping_its_lane_ahead")
+    assert np.all(np.asarray(keep_info["target_speed"]) > target + 2.0)
 
 
 def test_no_lane_change_into_the_side_of_a_car(decisions):
