@@ -9,9 +9,10 @@ This script rolls out the world with a lane-keeping ego and scores, for each rul
 share of going rows the model sees as going and of arriving rows it sees as arriving:
 
 - `offset`: arriving while less than ARRIVAL_MARGIN past the centre (cidjax <= 0.3.x);
-- `offset+motion`: as `offset`, but a car that holds still near the centre (moved less
-  than ARRIVAL_MIN_MOVE in its intent's direction, and not ARRIVAL_APPROACH short of the
-  centre) waits to change: the model's rule since 2026-12-24.
+- `offset+motion`: as `offset`, but near the centre (not ARRIVAL_APPROACH short of it) a
+  car arrives only if it moved at least ARRIVAL_MIN_MOVE in its intent's direction and
+  its lateral motion is slowing; one that holds still waits to change, one speeding up
+  sideways starts to: the model's rule since 2026-12-24.
 
     python benchmarks/exo_target_lanes.py --suite normal-dense --episodes 16 --seed 0
 """
@@ -36,8 +37,9 @@ LAG_STEPS = 2
 
 def signalling_rows(rec, horizon_steps: int) -> dict[str, np.ndarray]:
     """Per exo car-step with a (lagged) lane-change label: `going` (bool), `past_centre`
-    (m past the lane centre in the label's direction) and `moved` (m moved in that
-    direction over the last HISTORY_STEPS - 1 steps)."""
+    (m past the lane centre in the label's direction), `moved` (m moved in that
+    direction over the last HISTORY_STEPS - 1 steps) and `slowing` (its last step there
+    is no larger than the window's first)."""
     y = np.asarray(rec.y)
     valid = np.asarray(rec.valid) & np.asarray(rec.alive)[:, :, None]
     label = np.asarray(rec.intent)
@@ -55,6 +57,10 @@ def signalling_rows(rec, horizon_steps: int) -> dict[str, np.ndarray]:
     back = HISTORY_STEPS - 1
     moved = np.zeros_like(y)
     moved[:, back:] = direction[:, back:] * (y[:, back:] - y[:, :-back])
+    step = np.zeros_like(y)
+    step[:, 1:] = np.diff(y, axis=1)
+    slowing = np.zeros_like(y, bool)  # the last step no larger than the first of the window
+    slowing[:, back:] = direction[:, back:] * step[:, back:] <= direction[:, back:] * step[:, 1:-2]
     b, t, v = y.shape
     going = np.zeros_like(y, bool)
     seen = np.zeros_like(y, bool)
@@ -63,7 +69,12 @@ def signalling_rows(rec, horizon_steps: int) -> dict[str, np.ndarray]:
         going[:, k] = np.any(window == (lane[:, k] + direction[:, k])[:, None], axis=1)
         seen[:, k] = valid[:, k] & valid[:, k + horizon_steps]
     rows = seen & (direction != 0) & (np.arange(v) > 0)
-    return {"going": going[rows], "past_centre": past_centre[rows], "moved": moved[rows]}
+    return {
+        "going": going[rows],
+        "past_centre": past_centre[rows],
+        "moved": moved[rows],
+        "slowing": slowing[rows],
+    }
 
 
 def main() -> int:
@@ -87,9 +98,11 @@ def main() -> int:
         sc.episode_keys(seeds), suite, config, num_steps=int(args.duration / STEP_SECONDS)
     )
     rows = signalling_rows(rec, int(round(args.horizon / STEP_SECONDS)))
-    going, past, moved = rows["going"], rows["past_centre"], rows["moved"]
+    going, past, moved, slowing = (rows[k] for k in ("going", "past_centre", "moved", "slowing"))
     offset_rule = past < ARRIVAL_MARGIN
-    motion_rule = offset_rule & ((moved >= ARRIVAL_MIN_MOVE) | (past < -ARRIVAL_APPROACH))
+    motion_rule = offset_rule & (
+        ((moved >= ARRIVAL_MIN_MOVE) & slowing) | (past < -ARRIVAL_APPROACH)
+    )
     world_name = "default" if args.world_config is None else args.world_config.stem
     print(
         f"{args.suite} ({world_name} world), {args.episodes} episodes, seed {args.seed}: "

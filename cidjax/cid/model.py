@@ -49,21 +49,24 @@ at the end of a lane change (64 normal episodes, 249 changes: median 0.16 m, 99t
 percentile 0.30 m) while the classifier still reports the change."""
 
 ARRIVAL_MIN_MOVE = 0.02
-"""m: an exo-vehicle within `ARRIVAL_MARGIN` of its lane centre counts as arriving only if
-it moved at least this far in its intent's direction over its pose history (0.75 s), or
-is still `ARRIVAL_APPROACH` short of the centre. A car that reports a lane change and
-holds still is waiting to change (stopped at a lane end, or for a gap), not arriving."""
+"""m: a signalling exo-vehicle within `ARRIVAL_MARGIN` of its lane centre counts as
+arriving there only if it moved at least this far in its intent's direction over its
+pose history (0.75 s) and its lateral motion is slowing (the second half of a lane
+change), or it is still `ARRIVAL_APPROACH` short of the centre. One that holds still is
+waiting to change (at a lane end, or for a gap); one whose lateral motion grows is
+starting to change. Both head for the next lane (`benchmarks/exo_target_lanes.py`)."""
 
 ARRIVAL_APPROACH = 0.3
 """m: an exo-vehicle this far short of its lane centre, in its intent's direction, is
-arriving there whether or not it moved (a laterally erratic car that paused mid-swerve)."""
+arriving there whether or not it moves (a laterally erratic car that paused mid-swerve)."""
 
 MERGE_YIELD_GAP = 3.0
-"""m, bumper to bumper: a car changing into a vehicle's lane leads it only if its rear is
-at least this far ahead of that vehicle's front. Closer, the changing car waits for it:
-MOBIL starts a change only with more than `min_gap` (2-3 m in the world's configs)
-behind it. Without this bound the ego stopped beside the rear of a car waiting at its
-lane's end and each waited for the other (normal-dense episode 17, 200 s)."""
+"""m, bumper to bumper: a car that signals a change into a vehicle's lane but has not
+started moving toward it leads that vehicle only if its rear is at least this far ahead
+of the vehicle's front. Closer, the changing car waits for it: MOBIL starts a change only
+with more than `min_gap` (2-3 m in the world's configs) behind it. Without this bound
+the ego stopped beside the rear of a car waiting at its lane's end and each waited for
+the other (normal-dense episode 17, 200 s). A car already moving in leads at any gap."""
 
 
 @struct.dataclass
@@ -286,10 +289,11 @@ def _leaders(
     which may swerve in.
 
     A leader is a vehicle whose centre is in one of those two lanes, or an exo-vehicle
-    changing lanes (target lane != its lane) *into* one of them whose rear is at least
-    `MERGE_YIELD_GAP` ahead of the follower's front: the world's drivers yield to a car
-    that moves into their lane, and without this the model's ego drove up to a car
-    merging in ahead of it until it crossed the line (normal-dense episode 52).
+    changing lanes (target lane != its lane) *into* one of them that is moving toward it
+    (`ARRIVAL_MIN_MOVE` over the history) or, still, has its rear `MERGE_YIELD_GAP` or
+    more ahead of the follower's front: the world's drivers yield to a car that moves
+    into their lane, and without this the model's ego drove up to a car merging in ahead
+    of it until it crossed the line (normal-dense episodes 4 and 52).
     """
     road = params.road
     lane = road_lib.lane_index(road, state.y)
@@ -297,13 +301,15 @@ def _leaders(
     other_lane = lane[None, :]
     in_lane = (other_lane == lane[:, None]) | (other_lane == state.target_lane[:, None])
     merging = (state.target_lane != lane) & (jnp.arange(v) > 0)
+    toward = jnp.sign(state.target_lane - lane)
+    moving_in = toward * (state.y - state.hist_y[0]) >= ARRIVAL_MIN_MOVE
     other_target = state.target_lane[None, :]
     half = 0.5 * params.length
     gap = (state.x - half)[None, :] - (state.x + half)[:, None]
     merges_in = (
         merging[None, :]
         & ((other_target == lane[:, None]) | (other_target == state.target_lane[:, None]))
-        & (gap >= MERGE_YIELD_GAP)
+        & (moving_in[None, :] | (gap >= MERGE_YIELD_GAP))
     )
     candidate = (in_lane | merges_in) & params.valid[None, :] & ~jnp.eye(v, dtype=bool)
     leader = trajectory.find_leader(
@@ -811,16 +817,19 @@ def initial_state(
     world labels a lane change with its direction until the car settles in the new lane,
     so a car that has crossed into a lane and is not yet `ARRIVAL_MARGIN` past its centre
     is arriving there, not going on to the next lane (docs/cid.md, "Exo target lanes"),
-    unless it holds still near the centre (`ARRIVAL_MIN_MOVE`): then it waits to change.
+    unless near the centre it holds still (it waits to change) or its lateral motion
+    grows (it starts to change): `ARRIVAL_MIN_MOVE`.
     A target off the road keeps the current lane.
     """
     road = params.road
     lane = road_lib.lane_index(road, y)
     offset = LANE_OFFSET[intent]
     past_centre = offset * road_lib.distance_to_lane_center(road, y)
-    moved = offset * (jnp.asarray(y) - jnp.asarray(hist_y).reshape(HISTORY_STEPS, -1)[0])
+    hist = jnp.asarray(hist_y).reshape(HISTORY_STEPS, -1)
+    moved = offset * (jnp.asarray(y) - hist[0])
+    slowing = offset * (hist[-1] - hist[-2]) <= offset * (hist[1] - hist[0])
     arriving = (past_centre < ARRIVAL_MARGIN) & (
-        (moved >= ARRIVAL_MIN_MOVE) | (past_centre < -ARRIVAL_APPROACH)
+        ((moved >= ARRIVAL_MIN_MOVE) & slowing) | (past_centre < -ARRIVAL_APPROACH)
     )
     target = jnp.where(arriving, lane, lane + offset)
     target = jnp.where(road_lib.lane_exists(road, target, x), target, lane)

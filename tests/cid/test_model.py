@@ -254,8 +254,9 @@ def test_exo_target_lane_is_the_next_lane_centre_in_the_intent_direction():
     """A car with a RIGHT intent that has crossed into lane 1 from lane 2 (above lane 1's
     centre, 4.5 m) and moves right is arriving in lane 1, and so is one overshooting that
     centre by less than ARRIVAL_MARGIN (0.4 m); farther past it, it is heading for lane 0.
-    A car that holds still near its centre waits to change: it heads for the next lane
-    unless it is still ARRIVAL_APPROACH (0.3 m) short of the centre. LEFT mirrors it; a
+    A car that holds still near its centre waits to change, and one whose lateral speed
+    grows starts to: both head for the next lane unless still ARRIVAL_APPROACH (0.3 m)
+    short of the centre. LEFT mirrors it; a
     target off the road keeps the lane; KEEP keeps the lane."""
     keep, left, right = Intent.LANE_KEEP, Intent.LEFT_LANE_CHANGE, Intent.RIGHT_LANE_CHANGE
     cases = [  # (exo y m, its lateral motion over the history m, intent, target lane)
@@ -273,10 +274,17 @@ def test_exo_target_lane_is_the_next_lane_centre_in_the_intent_direction():
         (4.5, 0.0, left, 2),
         (4.9, 0.0, right, 1),
         (4.0, 0.0, left, 1),
+        # Moving right 0.2 m with a growing lateral speed: starting to change, not arriving.
+        (4.3, [0.2, 0.19, 0.15, 0.0], right, 0),
+        (4.3, [0.2, 0.05, 0.01, 0.0], right, 1),
     ]
     for y, moved, intent, expected in cases:
         inputs = scene([(100.0, 1.5, 10.0), (120.0, y, 10.0)], num_lanes=3)
-        history_y = inputs.history_y.at[:, 1].add(moved * jnp.linspace(-1.0, 0.0, 4))
+        if isinstance(moved, list):  # poses relative to y now, oldest first
+            profile = jnp.asarray(moved)
+        else:
+            profile = moved * jnp.linspace(-1.0, 0.0, 4)
+        history_y = inputs.history_y.at[:, 1].add(profile)
         _, root = _root(inputs.replace(history_y=history_y), intent=[Intent.LANE_KEEP, intent])
         assert int(root.target_lane[1]) == expected, (y, moved, intent)
 
@@ -486,8 +494,8 @@ def test_a_nearer_lateral_threat_does_not_hide_a_slower_leader_in_the_lane():
 def test_a_car_changing_into_the_ego_lane_leads_the_ego():
     """A stopped car in the next lane, 30 m ahead, is the ego's leader when it changes
     into the ego's lane (intent RIGHT), not when it keeps its lane; and a car changing
-    into its own lane's neighbour away from the ego is not (normal-dense episode 52:
-    the ego drove up to a car merging in ahead until it crossed the line)."""
+    into its own lane's neighbour away from the ego is not (normal-dense episodes 4 and
+    52: the ego drove up to a car merging in ahead until it crossed the line)."""
     vehicles = [(50.0, 1.5, 10.0), (80.0, 4.5, 0.0)]
     merging = scene(vehicles, intents=[[1, 0, 0], [0, 0, 1]], num_lanes=3)
     params, root = _root(merging)
@@ -504,6 +512,12 @@ def test_a_car_changing_into_the_ego_lane_leads_the_ego():
     # Less than MERGE_YIELD_GAP ahead of the ego's front, the changing car waits for the
     # ego (MOBIL's gap), so the ego does not wait for it.
     near = [(50.0, 1.5, 1.0), (50.0 + 4.5 + model.MERGE_YIELD_GAP - 0.5, 4.5, 0.0)]
-    params, root = _root(scene(near, intents=[[1, 0, 0], [0, 0, 1]], num_lanes=3))
+    inputs = scene(near, intents=[[1, 0, 0], [0, 0, 1]], num_lanes=3)
+    params, root = _root(inputs)
     _, leader, _ = model.end_speeds(CFG, params, root)
     assert int(leader.index[0]) == -1
+    # ... unless it is already moving toward the ego's lane: then it leads at any gap.
+    history_y = inputs.history_y.at[:, 1].add(jnp.asarray([0.3, 0.25, 0.15, 0.0]))
+    params, root = _root(inputs.replace(history_y=history_y))
+    _, leader, _ = model.end_speeds(CFG, params, root)
+    assert int(leader.index[0]) == 1
