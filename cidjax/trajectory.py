@@ -144,6 +144,18 @@ def ttc_end_acceleration(v_end, v_start, t1) -> jax.Array:
     return (_f32(v_end) - _f32(v_start)) / _f32(t1)
 
 
+def bumper_gap(x, length, other_x, other_length) -> jax.Array:
+    """f32[..., V] m from a query vehicle's front bumper to each other vehicle's rear
+    bumper (negative when they overlap or the other is behind).
+
+    `x`, `length`: f32[...] m, the query's centre and length; `other_x`, `other_length`:
+    f32[..., V] m (broadcast against `x[..., None]`).
+    """
+    x = _f32(x)[..., None]
+    length = _f32(length)[..., None]
+    return (_f32(other_x) - 0.5 * _f32(other_length)) - (x + 0.5 * length)
+
+
 def find_leader(x, length, other_x, other_length, other_speed, candidate) -> Leader:
     """The nearest candidate vehicle ahead of a query vehicle.
 
@@ -160,10 +172,8 @@ def find_leader(x, length, other_x, other_length, other_speed, candidate) -> Lea
         query's front bumper and the leader's rear bumper (m, may be negative when they
         overlap; `NO_LEADER_GAP` if none), leader speed (m/s, 0 if none).
     """
-    x = _f32(x)[..., None]
-    length = _f32(length)[..., None]
-    gap = (_f32(other_x) - 0.5 * _f32(other_length)) - (x + 0.5 * length)
-    ahead = jnp.asarray(candidate, bool) & (_f32(other_x) > x)
+    gap = bumper_gap(x, length, other_x, other_length)
+    ahead = jnp.asarray(candidate, bool) & (_f32(other_x) > _f32(x)[..., None])
     gap = jnp.where(ahead, gap, jnp.inf)
     index = jnp.argmin(gap, axis=-1)
     best = jnp.min(gap, axis=-1)

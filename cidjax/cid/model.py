@@ -155,6 +155,18 @@ class CIDState:
     depth: jax.Array
 
 
+def lateral_progress(direction: jax.Array, y: jax.Array, hist_y: jax.Array) -> jax.Array:
+    """f32[V] m each vehicle moved in `direction` (+1 left, -1 right, int32[V]) over its
+    pose history: from the oldest pose `hist_y[0]` (f32[4, V]) to `y` (f32[V])."""
+    return direction * (y - hist_y[0])
+
+
+def _exo_lanes(params: CIDParams, state: CIDState) -> tuple[jax.Array, jax.Array]:
+    """(int32[V] every vehicle's lane by its observed y, bool[V] valid exo-vehicles)."""
+    lane = road_lib.lane_index(params.road, state.y)
+    return lane, params.valid & (jnp.arange(state.x.shape[0]) > 0)
+
+
 def legal_actions(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.Array:
     """bool[3]: which `Action`s the road and the traffic allow for the ego now (paper:
     context prunes).
@@ -190,8 +202,7 @@ def lane_change_cuts_in(
     braked next to the queue's cars, which sit up to 1 m toward its lane, and hit one
     (normal-queue episode 2), or cut in and out of the queue for a minute (episode 24).
     """
-    lane = road_lib.lane_index(params.road, state.y)
-    others = params.valid & (jnp.arange(state.x.shape[0]) > 0)
+    lane, others = _exo_lanes(params, state)
     candidate = others & (lane == target[..., None])
     lead = trajectory.find_leader(
         state.x[0], params.length[0], state.x, params.length, state.speed, candidate
@@ -213,8 +224,7 @@ def lane_change_blocked(
     beside the ego looked clear as long as the ego was faster; in SUMO the ego then braked
     for its new leader, the car behind did not yield, and the two touched (docs/sumo.md).
     """
-    lane = road_lib.lane_index(params.road, state.y)
-    others = params.valid & (jnp.arange(state.x.shape[0]) > 0)
+    lane, others = _exo_lanes(params, state)
     half = 0.5 * params.length
     ego_front = state.x[0] + half[0]
     ego_rear = state.x[0] - half[0] - rear_gap
@@ -302,10 +312,9 @@ def _leaders(
     in_lane = (other_lane == lane[:, None]) | (other_lane == state.target_lane[:, None])
     merging = (state.target_lane != lane) & (jnp.arange(v) > 0)
     toward = jnp.sign(state.target_lane - lane)
-    moving_in = toward * (state.y - state.hist_y[0]) >= ARRIVAL_MIN_MOVE
+    moving_in = lateral_progress(toward, state.y, state.hist_y) >= ARRIVAL_MIN_MOVE
     other_target = state.target_lane[None, :]
-    half = 0.5 * params.length
-    gap = (state.x - half)[None, :] - (state.x + half)[:, None]
+    gap = trajectory.bumper_gap(state.x, params.length, state.x[None, :], params.length[None, :])
     merges_in = (
         merging[None, :]
         & ((other_target == lane[:, None]) | (other_target == state.target_lane[:, None]))
@@ -826,7 +835,7 @@ def initial_state(
     offset = LANE_OFFSET[intent]
     past_centre = offset * road_lib.distance_to_lane_center(road, y)
     hist = jnp.asarray(hist_y).reshape(HISTORY_STEPS, -1)
-    moved = offset * (jnp.asarray(y) - hist[0])
+    moved = lateral_progress(offset, jnp.asarray(y), hist)
     slowing = offset * (hist[-1] - hist[-2]) <= offset * (hist[1] - hist[0])
     arriving = (past_centre < ARRIVAL_MARGIN) & (
         ((moved >= ARRIVAL_MIN_MOVE) & slowing) | (past_centre < -ARRIVAL_APPROACH)
