@@ -54,13 +54,22 @@ class Replay:
 
 
 def read_run(run_dir: Path | str) -> dict[str, Any]:
-    """The `run.json` of an evaluation folder (FileNotFoundError naming it if absent)."""
+    """The `run.json` of an evaluation folder in cidjax's world (FileNotFoundError naming
+    it if absent; ValueError for a run in another world, which replay cannot simulate)."""
     run_path = Path(run_dir) / RUN_FILE
     if not run_path.is_file():
         raise FileNotFoundError(
             f"{run_path} does not exist; pass a folder written by `cidjax evaluate --out`"
         )
-    return json.loads(run_path.read_text())
+    run = json.loads(run_path.read_text())
+    world = run.get("world")
+    if world is not None:
+        raise ValueError(
+            f"{run_dir} is a run in the {world!r} world; replay simulates runs in cidjax's "
+            f"own world only (to see an episode there, rerun `cidjax evaluate --world "
+            f"{world}` with GIFs, i.e. without --no-gifs)"
+        )
+    return run
 
 
 def run_world_config(run_dir: Path | str) -> WorldConfig:

@@ -213,6 +213,9 @@ def test_replay_bad_input(full_run, tmp_path, capsys):
         replay_episode(full_run, "reactive", 3, world_config=TINY_WORLD)
     with pytest.raises(FileNotFoundError, match="run.json does not exist"):
         replay_episode(tmp_path, "reactive", 0, world_config=TINY_WORLD)
+    (tmp_path / "run.json").write_text(json.dumps({"world": "sumo", "planners": ["cid"]}))
+    with pytest.raises(ValueError, match="run in the 'sumo' world; replay simulates runs in"):
+        replay_episode(tmp_path, "cid", 0, world_config=TINY_WORLD)
     with pytest.raises(ValueError, match="different configuration.*world_config.*replay it with"):
         replay_episode(full_run, "reactive", 0, world_config=default_world_config())
     assert main(["replay", str(full_run), "--planner", "reactive", "--episode", "0",
