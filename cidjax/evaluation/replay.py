@@ -53,6 +53,14 @@ class Replay:
     mismatches: tuple[str, ...]
 
 
+OTHER_WORLD_EPISODES = {
+    "sumo": "rerun `cidjax evaluate --world sumo` without --no-gifs",
+    "highway-env": "cidjax.external.highway_env.evaluate.record_gif(path, planner, "
+    "scenario, traffic, seed=S, episode=I, duration_s=D)",
+}
+"""How to look at an episode of a run in a world that `replay` cannot simulate."""
+
+
 def read_run(run_dir: Path | str) -> dict[str, Any]:
     """The `run.json` of an evaluation folder in cidjax's world (FileNotFoundError naming
     it if absent; ValueError for a run in another world, which replay cannot simulate)."""
@@ -64,10 +72,10 @@ def read_run(run_dir: Path | str) -> dict[str, Any]:
     run = json.loads(run_path.read_text())
     world = run.get("world")
     if world is not None:
+        how = OTHER_WORLD_EPISODES.get(world, f"rerun `cidjax evaluate --world {world}`")
         raise ValueError(
             f"{run_dir} is a run in the {world!r} world; replay simulates runs in cidjax's "
-            f"own world only (to see an episode there, rerun `cidjax evaluate --world "
-            f"{world}` with GIFs, i.e. without --no-gifs)"
+            f"own world only (to see an episode there: {how})"
         )
     return run
 
