@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import cidjax.world as world
-from cidjax.cid.model import ARRIVAL_APPROACH, ARRIVAL_MARGIN, ARRIVAL_MIN_MOVE
+from cidjax.cid.model import ARRIVAL_MARGIN, arrives_in_lane
 from cidjax.compile_cache import enable as enable_compile_cache
 from cidjax.types import HISTORY_STEPS, STEP_SECONDS, Intent
 from cidjax.world import scenarios as sc
@@ -37,9 +37,8 @@ LAG_STEPS = 2
 
 def signalling_rows(rec, horizon_steps: int) -> dict[str, np.ndarray]:
     """Per exo car-step with a (lagged) lane-change label: `going` (bool), `past_centre`
-    (m past the lane centre in the label's direction), `moved` (m moved in that
-    direction over the last HISTORY_STEPS - 1 steps) and `slowing` (its last step there
-    is no larger than the window's first)."""
+    (m past the lane centre in the label's direction) and `arriving` (the model's rule,
+    `arrives_in_lane`, on the car's last HISTORY_STEPS poses)."""
     y = np.asarray(rec.y)
     valid = np.asarray(rec.valid) & np.asarray(rec.alive)[:, :, None]
     label = np.asarray(rec.intent)
@@ -55,13 +54,14 @@ def signalling_rows(rec, horizon_steps: int) -> dict[str, np.ndarray]:
     lane = np.floor(y / width)
     past_centre = direction * (y - (lane + 0.5) * width)
     back = HISTORY_STEPS - 1
-    moved = np.zeros_like(y)
-    moved[:, back:] = direction[:, back:] * (y[:, back:] - y[:, :-back])
-    step = np.zeros_like(y)
-    step[:, 1:] = np.diff(y, axis=1)
-    slowing = np.zeros_like(y, bool)  # the last step no larger than the first of the window
-    slowing[:, back:] = direction[:, back:] * step[:, back:] <= direction[:, back:] * step[:, 1:-2]
     b, t, v = y.shape
+    hist = np.stack([y[:, i : t - back + i] for i in range(HISTORY_STEPS)])  # [4, B, T-3, V]
+    arriving = np.zeros_like(y, bool)
+    arriving[:, back:] = np.asarray(
+        arrives_in_lane(
+            direction[:, back:].astype(np.float32), past_centre[:, back:], y[:, back:], hist
+        )
+    )
     going = np.zeros_like(y, bool)
     seen = np.zeros_like(y, bool)
     for k in range(back, t - horizon_steps):
@@ -72,8 +72,7 @@ def signalling_rows(rec, horizon_steps: int) -> dict[str, np.ndarray]:
     return {
         "going": going[rows],
         "past_centre": past_centre[rows],
-        "moved": moved[rows],
-        "slowing": slowing[rows],
+        "arriving": arriving[rows],
     }
 
 
@@ -98,11 +97,8 @@ def main() -> int:
         sc.episode_keys(seeds), suite, config, num_steps=int(args.duration / STEP_SECONDS)
     )
     rows = signalling_rows(rec, int(round(args.horizon / STEP_SECONDS)))
-    going, past, moved, slowing = (rows[k] for k in ("going", "past_centre", "moved", "slowing"))
+    going, past, motion_rule = (rows[k] for k in ("going", "past_centre", "arriving"))
     offset_rule = past < ARRIVAL_MARGIN
-    motion_rule = offset_rule & (
-        ((moved >= ARRIVAL_MIN_MOVE) & slowing) | (past < -ARRIVAL_APPROACH)
-    )
     world_name = "default" if args.world_config is None else args.world_config.stem
     print(
         f"{args.suite} ({world_name} world), {args.episodes} episodes, seed {args.seed}: "

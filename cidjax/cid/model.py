@@ -156,9 +156,28 @@ class CIDState:
 
 
 def lateral_progress(direction: jax.Array, y: jax.Array, hist_y: jax.Array) -> jax.Array:
-    """f32[V] m each vehicle moved in `direction` (+1 left, -1 right, int32[V]) over its
-    pose history: from the oldest pose `hist_y[0]` (f32[4, V]) to `y` (f32[V])."""
+    """f32[...] m each vehicle moved in `direction` (+1 left, -1 right) over its pose
+    history: from the oldest pose `hist_y[0]` (f32[4, ...]) to `y` (f32[...])."""
     return direction * (y - hist_y[0])
+
+
+def arrives_in_lane(
+    direction: jax.Array, past_centre: jax.Array, y: jax.Array, hist_y: jax.Array
+) -> jax.Array:
+    """bool[...]: a car signalling a change in `direction` (+1 left, -1 right) is arriving
+    in its current lane rather than heading for the next one (`initial_state`).
+
+    It is less than `ARRIVAL_MARGIN` past the lane centre (`past_centre`, m in
+    `direction`) and either moved `ARRIVAL_MIN_MOVE` toward it over its poses with its
+    lateral motion slowing, or is still `ARRIVAL_APPROACH` short of the centre. `y`:
+    f32[...] m now; `hist_y`: f32[4, ...] m, the last 4 poses, oldest first, the newest
+    being `y`'s.
+    """
+    moved = lateral_progress(direction, y, hist_y)
+    slowing = direction * (hist_y[-1] - hist_y[-2]) <= direction * (hist_y[1] - hist_y[0])
+    return (past_centre < ARRIVAL_MARGIN) & (
+        ((moved >= ARRIVAL_MIN_MOVE) & slowing) | (past_centre < -ARRIVAL_APPROACH)
+    )
 
 
 def _exo_lanes(params: CIDParams, state: CIDState) -> tuple[jax.Array, jax.Array]:
@@ -835,11 +854,7 @@ def initial_state(
     offset = LANE_OFFSET[intent]
     past_centre = offset * road_lib.distance_to_lane_center(road, y)
     hist = jnp.asarray(hist_y).reshape(HISTORY_STEPS, -1)
-    moved = lateral_progress(offset, jnp.asarray(y), hist)
-    slowing = offset * (hist[-1] - hist[-2]) <= offset * (hist[1] - hist[0])
-    arriving = (past_centre < ARRIVAL_MARGIN) & (
-        ((moved >= ARRIVAL_MIN_MOVE) & slowing) | (past_centre < -ARRIVAL_APPROACH)
-    )
+    arriving = arrives_in_lane(offset, past_centre, jnp.asarray(y), hist)
     target = jnp.where(arriving, lane, lane + offset)
     target = jnp.where(road_lib.lane_exists(road, target, x), target, lane)
     target = target.at[0].set(ego_target_lane_now)
