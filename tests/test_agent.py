@@ -105,3 +105,31 @@ def test_make_agent_bad_input():
         make_agent("nope")
     with pytest.raises(ValueError, match="num_vehicles must be a positive integer"):
         make_agent("reactive", num_vehicles=0)
+
+
+def test_an_agent_with_two_second_style_windows_remembers_nine_poses():
+    """The agent keeps the poses its classifiers' longest window needs (8 steps: 9 poses),
+    fills them at constant speed, and hands the planner its usual 4-pose history."""
+    import dataclasses
+
+    import jax
+    from flax import nnx
+
+    from cidjax.inference.checkpoints import Classifier
+    from cidjax.inference.models import ModelConfig, make_model
+    from cidjax.inference.online import Classifiers
+
+    config = ModelConfig(3, 4, hidden=8, head=8, window_steps=8)
+    graphdef, weights = nnx.split(make_model(config, 0))
+    style = Classifier(graphdef, weights, jnp.full(4, 0.25), jnp.float32(0.8), "style", 8)
+    base = make_agent("reactive", num_vehicles=3)
+    agent = dataclasses.replace(
+        base, classifiers=Classifiers(intent=base.classifiers.intent, style=style)
+    )
+    assert agent.history_poses == 9 and base.history_poses == 5
+    road = make_road(2)
+    obs = Observation.of_vehicles(road, x=[0.0, 20.0, 40.0], y=[1.5, 4.5, 1.5], speed=[8, 4, 0])
+    command, state, info = jax.jit(agent.act)(jax.random.key(0), agent.init(road), obs)
+    assert state.history_x.shape == (9, 3)
+    assert jnp.allclose(state.history_x[:, 1], 20.0 - 4.0 * 0.25 * jnp.arange(8, -1, -1))
+    assert info["style_probs"].shape == (3, 4) and bool(jnp.isfinite(command.speed_value))

@@ -86,6 +86,7 @@ class Classifier:
       prior: `f32[C]` Laplace-smoothed class prior of its training-set predictions.
       forgetting: `f32[]` Bayes-filter forgetting factor (1 = paper's eq. 1).
       task: "intent" or "style" (static).
+      window_steps: W, feature steps of 0.25 s per input window (static; the paper's 4).
     """
 
     graphdef: nnx.GraphDef = flax.struct.field(pytree_node=False)
@@ -93,6 +94,7 @@ class Classifier:
     prior: jax.Array
     forgetting: jax.Array
     task: str = flax.struct.field(pytree_node=False, default="style")
+    window_steps: int = flax.struct.field(pytree_node=False, default=4)
 
     def __reduce__(self):
         """Pickle as the model config and host weights (the graph definition holds
@@ -107,8 +109,8 @@ class Classifier:
         return 5 if self.task == "intent" else 3
 
     def probs(self, windows: jax.Array) -> jax.Array:
-        """Class probabilities `f32[B, C]` of windows `f32[B, 4, F]` (call under jit)."""
-        check_windows(windows, self.num_features)
+        """Class probabilities `f32[B, C]` of windows `f32[B, W, F]` (call under jit)."""
+        check_windows(windows, self.num_features, self.window_steps)
         # Fresh leaves, so that a Classifier closed over by a jitted function merges too.
         model = nnx.merge(self.graphdef, jax.tree.map(jnp.asarray, self.state))
         return jax.nn.softmax(model(windows), axis=-1)
@@ -122,6 +124,8 @@ def export_classifier(
     model_meta = dataclasses.asdict(model.config)
     if not model_meta["deltas"]:  # the paper-input model's file is as before the option
         model_meta.pop("deltas")
+    if model_meta["window_steps"] == 4:  # likewise for the paper's 1 s window
+        model_meta.pop("window_steps")
     meta = {
         "task": task,
         "model": model_meta,
@@ -188,6 +192,7 @@ def _assemble(model, arrays: dict, prior, forgetting: float, task: str, where: s
         prior=jnp.asarray(prior, jnp.float32),
         forgetting=jnp.float32(forgetting),
         task=task,
+        window_steps=model.config.window_steps,
     )
 
 

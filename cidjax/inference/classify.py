@@ -1,6 +1,7 @@
 """Intent and driving style of recorded trajectories: the shipped (or your) classifiers on
-the 1 s windows of an NGSIM file, and each vehicle's style through the Bayes filter of
-eq. 1 over its windows in time order, as the planner would see it.
+the windows of an NGSIM file (1 s, or the classifiers' own length), and each vehicle's
+style through the Bayes filter of eq. 1 over its windows in time order, as the planner
+would see it.
 
 `classify_trajectories(path)` returns a `TrajectoryBeliefs`; `write_beliefs` writes it as
 `windows.csv`, `vehicles.csv`, `beliefs.json` and `beliefs.png`
@@ -19,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cidjax.errors import UserError
 from cidjax.inference import bayes_filter
 from cidjax.inference import features as feat
 from cidjax.inference.ngsim import NgsimWindows, load_ngsim
@@ -162,11 +164,19 @@ def classify_windows(
     windows: NgsimWindows, classifiers: Classifiers | None = None
 ) -> TrajectoryBeliefs:
     """Intent and style beliefs of every window, and each track's filtered style
-    (`classifiers`: default the shipped weights)."""
+    (`classifiers`: default the shipped weights). A classifier of a shorter window than
+    the loaded one reads the last steps of each window."""
     from cidjax.inference.online import load_default_classifiers
     from cidjax.inference.report import lstm_probs
 
     classifiers = classifiers if classifiers is not None else load_default_classifiers()
+    have = windows.windows.shape[1]
+    if have < classifiers.history_poses - 1:
+        raise UserError(
+            f"the windows have {have} steps; the classifiers need "
+            f"{classifiers.history_poses - 1} (load_ngsim(..., window_steps="
+            f"{classifiers.history_poses - 1}))"
+        )
     intent_probs = lstm_probs(classifiers.intent, windows.windows)
     style_probs = lstm_probs(classifiers.style, windows.windows[..., list(feat.STYLE_FROM_INTENT)])
     track, tracks = _tracks(windows)
@@ -181,8 +191,15 @@ def classify_trajectories(
     units: str = "ft",
     lane_width: float | None = None,
 ) -> TrajectoryBeliefs:
-    """`load_ngsim(path, units=..., lane_width=...)` then `classify_windows`."""
-    return classify_windows(load_ngsim(path, units=units, lane_width=lane_width), classifiers)
+    """`load_ngsim(path, units=..., lane_width=...)` at the classifiers' window, then
+    `classify_windows`."""
+    from cidjax.inference.online import load_default_classifiers
+
+    classifiers = classifiers if classifiers is not None else load_default_classifiers()
+    windows = load_ngsim(
+        path, units=units, lane_width=lane_width, window_steps=classifiers.history_poses - 1
+    )
+    return classify_windows(windows, classifiers)
 
 
 def _csv(rows: list[dict[str, Any]]) -> str:

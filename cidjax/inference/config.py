@@ -95,8 +95,11 @@ class DatasetSpec:
       desired_speed: `[lo, hi]` m/s, every exo driver's desired speed (uniform).
       intensity: `[lo, hi]`, the erratic drivers' intensity (uniform).
       row_spacing: m between the rows of the exo drivers' starting grid (density).
-    The last four apply to the "world" generator only; at their defaults they are left
-    out of `key()` and of `TrainConfig.fingerprint()`, so configs written before they
+      window_steps: W, feature steps of 0.25 s per window (the paper's 4 = 1 s; >= 2).
+        The trained classifier records it and the agent keeps W + 1 poses for it.
+    `world`, `desired_speed`, `intensity` and `row_spacing` apply to the "world"
+    generator only. These four and `window_steps` are left out of `key()` and of
+    `TrainConfig.fingerprint()` at their defaults, so configs written before they
     existed keep their cache files and fingerprints.
     """
 
@@ -114,6 +117,7 @@ class DatasetSpec:
     desired_speed: tuple[float, ...] = (4.0, 14.0)
     intensity: tuple[float, ...] = (0.8, 1.2)
     row_spacing: float = 35.0
+    window_steps: int = 4
 
     def __post_init__(self):
         _choice("dataset.generator", self.generator, GENERATORS)
@@ -139,8 +143,16 @@ class DatasetSpec:
             raise UserError(
                 f"dataset.num_episodes must be >= 3 (one per split); got {self.num_episodes}"
             )
-        if self.episode_steps < 6:
-            raise UserError(f"dataset.episode_steps must be >= 6; got {self.episode_steps}")
+        if isinstance(self.window_steps, bool) or not self.window_steps >= 2:
+            raise UserError(
+                f"dataset.window_steps must be an integer >= 2 (feature steps of 0.25 s per "
+                f"window; the paper's is 4 = 1 s); got {self.window_steps!r}"
+            )
+        if self.episode_steps < max(6, self.window_steps + 2):
+            raise UserError(
+                f"dataset.episode_steps must be >= {max(6, self.window_steps + 2)} (windows of "
+                f"{self.window_steps} steps); got {self.episode_steps}"
+            )
         _fractions("dataset.style_balance", self.style_balance, 4)
         _fractions("dataset.intent_balance", self.intent_balance, 3)
         _fractions("dataset.split", self.split, 3)
@@ -163,7 +175,7 @@ class DatasetSpec:
     def to_key_dict(self) -> dict:
         """`asdict(self)` without the world-generator keys that are at their defaults."""
         d = json.loads(json.dumps(dataclasses.asdict(self)))
-        for name, value in _world_only_defaults().items():
+        for name, value in _keyless_defaults().items():
             if d[name] == json.loads(json.dumps(value)):
                 d.pop(name)
         return d
@@ -184,12 +196,16 @@ def _range(name, value, unit):
         raise UserError(f"{name} must be [lo, hi] with 0 < lo <= hi{unit}; got {list(value)}")
 
 
+_WORLD_ONLY = ("world", "desired_speed", "intensity", "row_spacing")
+
+
 def _world_only_defaults() -> dict:
-    return {
-        f.name: f.default
-        for f in dataclasses.fields(DatasetSpec)
-        if f.name in ("world", "desired_speed", "intensity", "row_spacing")
-    }
+    return {f.name: f.default for f in dataclasses.fields(DatasetSpec) if f.name in _WORLD_ONLY}
+
+
+def _keyless_defaults() -> dict:
+    """Keys left out of the cache key and fingerprint at their defaults."""
+    return {**_world_only_defaults(), "window_steps": 4}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -49,7 +49,8 @@ class WindowSet:
     """Windows of one split (numpy, host side).
 
     Attributes:
-      windows: `f32[N, 4, 5]` intent features `[dx, dy, ll, rl, d_center]`.
+      windows: `f32[N, W, 5]` intent features `[dx, dy, ll, rl, d_center]` (W =
+        `DatasetSpec.window_steps`).
       intent, style: `int32[N]` labels at the window's last pose.
       episode, vehicle, t_end: `int32[N]` where the window comes from (global episode
         index, vehicle slot, index of its last pose).
@@ -68,7 +69,7 @@ class WindowSet:
         return int(self.windows.shape[0])
 
     def task_arrays(self, task: str) -> tuple[np.ndarray, np.ndarray]:
-        """`(X f32[N', 4, F], y int32[N'])` for "intent" (rebalanced, F = 5) or "style" (F = 3)."""
+        """`(X f32[N', W, F], y int32[N'])` for "intent" (rebalanced, F = 5) or "style" (F = 3)."""
         if task == "intent":
             m = self.intent_keep
             present = np.bincount(self.intent[m], minlength=NUM_INTENTS)
@@ -95,7 +96,9 @@ class DatasetSplits:
         return getattr(self, name)
 
 
-def episode_windows(record, key: jax.Array, noise_std=(0.0, 0.0)):
+def episode_windows(
+    record, key: jax.Array, noise_std=(0.0, 0.0), window_steps: int = feat.WINDOW_STEPS
+):
     """All windows of one episode record (unbatched; vmap over episodes).
 
     Args:
@@ -104,10 +107,11 @@ def episode_windows(record, key: jax.Array, noise_std=(0.0, 0.0)):
         the caller's mask. Poses after the episode ended (`alive` False) are invalid.
       key: PRNG key of the observation noise.
       noise_std: `(std_x, std_y)` m.
+      window_steps: W, feature steps per window (static; the paper's 4).
 
     Returns:
-      `(windows f32[T-4, V, 4, 5], valid bool[T-4, V], intent, style int32[T-4, V],
-      settling bool[T-4, V])`, window j ending at pose j + 4; `settling`: a LANE_KEEP
+      `(windows f32[T-W, V, W, 5], valid bool[T-W, V], intent, style int32[T-W, V],
+      settling bool[T-W, V])`, window j ending at pose j + W; `settling`: a LANE_KEEP
       window within `SETTLE_STEPS` after a lane change ended (excluded from intent data).
     """
     x, y = feat.add_pose_noise(key, record.x, record.y, noise_std[0], noise_std[1])
@@ -116,8 +120,8 @@ def episode_windows(record, key: jax.Array, noise_std=(0.0, 0.0)):
     if hasattr(record, "alive"):  # a finished episode is frozen: its poses are not motion
         present = present & record.alive[:, None]
     step_valid = present[1:] & present[:-1]
-    windows, valid = feat.sliding_windows(steps, step_valid)
-    last = feat.WINDOW_STEPS
+    windows, valid = feat.sliding_windows(steps, step_valid, window_steps)
+    last = window_steps
     t = record.intent.shape[0]
     now = record.intent[last:]
     # A lane change ended or turned back (abort) within the last SETTLE_STEPS poses.
@@ -301,7 +305,7 @@ def rebalance(labels: np.ndarray, balance, seed: int) -> np.ndarray:
 def build_splits(records, exo_mask: np.ndarray, spec: DatasetSpec) -> DatasetSplits:
     """Windows of batched records `[E, T, V]`, split by episode."""
     keys = jax.random.split(jax.random.key(spec.seed + 2), spec.num_episodes)
-    fn = jax.jit(jax.vmap(lambda r, k: episode_windows(r, k, spec.noise_std)))
+    fn = jax.jit(jax.vmap(lambda r, k: episode_windows(r, k, spec.noise_std, spec.window_steps)))
     windows, valid, intent, style, settling = (np.asarray(a) for a in fn(records, keys))
     e, n, v = valid.shape
     ep, tw, veh = np.meshgrid(np.arange(e), np.arange(n), np.arange(v), indexing="ij")
@@ -320,7 +324,7 @@ def build_splits(records, exo_mask: np.ndarray, spec: DatasetSpec) -> DatasetSpl
             style=style[m].astype(np.int32),
             episode=ep[m].astype(np.int32),
             vehicle=veh[m].astype(np.int32),
-            t_end=(tw[m] + feat.WINDOW_STEPS).astype(np.int32),
+            t_end=(tw[m] + spec.window_steps).astype(np.int32),
             intent_keep=keep,
         )
     return DatasetSplits(**out)

@@ -1,7 +1,9 @@
 """Classifier input features of paper III-A/B, from any trajectory source at 0.25 s steps.
 
-A *window* is 4 feature steps spanning 1 s, computed from the 5 most recent poses
-(`POSE_HISTORY = 5`, oldest first): feature step k (k = 1..4) uses poses k-1 and k,
+A *window* is W feature steps, computed from the W + 1 most recent poses (oldest first):
+feature step k (k = 1..W) uses poses k-1 and k. The paper's window is W = 4 steps of
+0.25 s = 1 s (`WINDOW_STEPS`, `POSE_HISTORY = 5`), the default everywhere; a classifier
+trained on longer windows (`dataset.window_steps`) records its W (`Classifier.window_steps`).
 
 - `dx[k] = y[k] - y[k-1]`  change in LATERAL position (m per 0.25 s; the paper's name),
 - `dy[k] = x[k] - x[k-1]`  change in LONGITUDINAL position (m per 0.25 s),
@@ -9,10 +11,10 @@ A *window* is 4 feature steps spanning 1 s, computed from the 5 most recent pose
 - `d_center[k]`            signed distance of pose k to its lane centre, clipped to
                            `[-w/2, w/2]` (m, positive = left of the centre).
 
-Every delta is a true difference (no zero-padded first delta), so a window needs 5
+Every delta is a true difference (no zero-padded first delta), so a window needs W + 1
 valid poses; a window with any invalid pose is reported invalid, never silently padded.
-Intent windows stack `[dx, dy, ll, rl, d_center]` (`f32[..., 4, 5]`), style windows
-`[dx, dy, d_center]` (`f32[..., 4, 3]`). The functions are pure and broadcast over
+Intent windows stack `[dx, dy, ll, rl, d_center]` (`f32[..., W, 5]`), style windows
+`[dx, dy, d_center]` (`f32[..., W, 3]`). The functions are pure and broadcast over
 trailing vehicle dimensions, so the same code builds datasets and runs online.
 Feature scaling is not done here: each classifier normalises with statistics fitted
 on its training set (see `cidjax.inference.models`).
@@ -27,10 +29,10 @@ from cidjax import road as road_lib
 from cidjax.types import HISTORY_STEPS
 
 WINDOW_STEPS = HISTORY_STEPS
-"""Feature steps per classifier window (4 x 0.25 s = 1 s)."""
+"""Feature steps of the paper's classifier window (4 x 0.25 s = 1 s), the default."""
 
 POSE_HISTORY = WINDOW_STEPS + 1
-"""Poses needed for one window (5): 4 true deltas."""
+"""Poses needed for one window of the paper's length (5): 4 true deltas."""
 
 INTENT_FEATURES = ("dx", "dy", "ll", "rl", "d_center")
 STYLE_FEATURES = ("dx", "dy", "d_center")
@@ -104,12 +106,25 @@ def intent_to_style(intent_windows: jax.Array) -> jax.Array:
     return intent_windows[..., jnp.asarray(STYLE_FROM_INTENT)]
 
 
-def check_history(history_x, history_y, history_valid=None) -> None:
-    """Raise `ValueError` unless the history has `POSE_HISTORY` rows and matching shapes."""
-    if history_x.ndim != 2 or history_x.shape[0] != POSE_HISTORY:
+def last_steps(windows, window_steps: int):
+    """The last `window_steps` steps of windows `[..., W', F]` with W' >= window_steps: the
+    same window ends seen by a classifier of a shorter window."""
+    have = windows.shape[-2]
+    if have < window_steps:
         raise ValueError(
-            f"history_x must have shape [{POSE_HISTORY}, V] (5 poses, oldest first, "
-            f"one window of {WINDOW_STEPS} deltas); got {tuple(history_x.shape)}"
+            f"windows of {have} steps are too short for a classifier of {window_steps}-step "
+            f"windows (build the windows with window_steps={window_steps})"
+        )
+    return windows[..., have - window_steps :, :]
+
+
+def check_history(history_x, history_y, history_valid=None, window_steps: int = WINDOW_STEPS):
+    """Raise `ValueError` unless the history is `[window_steps + 1, V]` and shapes match."""
+    poses = window_steps + 1
+    if history_x.ndim != 2 or history_x.shape[0] != poses:
+        raise ValueError(
+            f"history_x must have shape [{poses}, V] ({poses} poses, oldest first, one "
+            f"window of {window_steps} deltas); got {tuple(history_x.shape)}"
         )
     if history_y.shape != history_x.shape:
         raise ValueError(
@@ -128,20 +143,23 @@ def window_features(
     history_x: jax.Array,
     history_y: jax.Array,
     history_valid: jax.Array | None = None,
+    window_steps: int = WINDOW_STEPS,
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """The online features of every vehicle from its last 5 poses (unbatched over episodes).
+    """The online window of every vehicle from its last W + 1 poses (unbatched over
+    episodes; W = `window_steps`, the paper's 4).
 
     Args:
       road: road context.
-      history_x: `f32[5, V]` longitudinal positions (m), oldest first, last row = now.
-      history_y: `f32[5, V]` lateral positions (m), likewise.
-      history_valid: `bool[5, V]` pose present (default all True).
+      history_x: `f32[W+1, V]` longitudinal positions (m), oldest first, last row = now.
+      history_y: `f32[W+1, V]` lateral positions (m), likewise.
+      history_valid: `bool[W+1, V]` pose present (default all True).
+      window_steps: W (static).
 
     Returns:
-      `(intent f32[V, 4, 5], style f32[V, 4, 3], valid bool[V])`; `valid` is True where
-      all 5 poses are present. Features of invalid windows are zeroed.
+      `(intent f32[V, W, 5], style f32[V, W, 3], valid bool[V])`; `valid` is True where
+      all W + 1 poses are present. Features of invalid windows are zeroed.
     """
-    check_history(history_x, history_y, history_valid)
+    check_history(history_x, history_y, history_valid, window_steps)
     if history_valid is None:
         history_valid = jnp.ones(history_x.shape, bool)
     valid = jnp.all(history_valid, axis=0)
@@ -153,24 +171,25 @@ def window_features(
     return intent, intent_to_style(intent), valid
 
 
-def sliding_windows(step_feats: jax.Array, step_valid: jax.Array):
-    """All windows of `WINDOW_STEPS` consecutive feature steps.
+def sliding_windows(step_feats: jax.Array, step_valid: jax.Array, window_steps: int = WINDOW_STEPS):
+    """All windows of `window_steps` (W) consecutive feature steps.
 
     Args:
       step_feats: `f32[S, V, F]` per-step features (step s uses poses s and s+1).
       step_valid: `bool[S, V]` both poses of the step are valid.
+      window_steps: W (static; the paper's 4).
 
     Returns:
-      `(windows f32[S-3, V, 4, F], valid bool[S-3, V])`; window j covers steps j..j+3,
-      i.e. poses j..j+4, and ends at pose index j+4.
+      `(windows f32[S-W+1, V, W, F], valid bool[S-W+1, V])`; window j covers steps
+      j..j+W-1, i.e. poses j..j+W, and ends at pose index j+W.
     """
-    n = step_feats.shape[0] - WINDOW_STEPS + 1
+    n = step_feats.shape[0] - window_steps + 1
     if n <= 0:
         raise ValueError(
-            f"a trajectory needs at least {POSE_HISTORY} poses for one window; "
-            f"got {step_feats.shape[0] + 1}"
+            f"a trajectory needs at least {window_steps + 1} poses for one window of "
+            f"{window_steps} steps; got {step_feats.shape[0] + 1}"
         )
-    idx = jnp.arange(n)[:, None] + jnp.arange(WINDOW_STEPS)[None, :]
+    idx = jnp.arange(n)[:, None] + jnp.arange(window_steps)[None, :]
     windows = jnp.moveaxis(step_feats[idx], 1, 2)
     valid = jnp.all(step_valid[idx], axis=1)
     return windows, valid

@@ -73,8 +73,8 @@ shift costs what."""
 ONE_SHIFT_COMMON = {"num_episodes": 60, "seed": 2000}
 
 
-FILTER_4S_WINDOWS = 13
-"""Windows over 4 s: 13 consecutive windows ending at t span poses t-16..t."""
+NORMAL_HISTORY_S = 4.0
+"""s of history of the normal-driver target: poses t-16..t (13 windows of 1 s)."""
 
 
 def shifted_spec(train: DatasetSpec, which: str) -> DatasetSpec:
@@ -132,7 +132,7 @@ def normal_targets(style: Classifier, intent: Classifier, ws: WindowSet) -> dict
     """The issue's two targets on the NORMAL drivers of `ws`.
 
     - `normal_vehicles_normal_after_4s`: per normal vehicle with at least 4 s of
-      consecutive windows, its last 4 s (13 windows) through the Bayes filter (the
+      consecutive windows, its last 4 s (13 windows of 1 s) through the Bayes filter (the
       classifier's prior and forgetting); the share whose belief then is "normal".
       `normal_chains_normal_after_4s`: the same over every 4 s run of windows.
     - `keep_windows_called_keep`: the share of the normal drivers' lane-keeping windows
@@ -141,12 +141,13 @@ def normal_targets(style: Classifier, intent: Classifier, ws: WindowSet) -> dict
     """
     x_style = ws.windows[..., list(feat.STYLE_FROM_INTENT)]
     probs = report.lstm_probs(style, x_style)
-    chains = report._chains(ws.episode, ws.vehicle, ws.t_end, FILTER_4S_WINDOWS)
+    count = report.windows_in_history(NORMAL_HISTORY_S, style.window_steps)
+    chains = report._chains(ws.episode, ws.vehicle, ws.t_end, count)
     chains = chains[ws.style[chains[:, -1]] == Style.NORMAL]
     update = bayes_filter.update_filter
     state = bayes_filter.init_filter(style.prior, len(chains))
     on = jnp.ones((len(chains),), bool)
-    for k in range(FILTER_4S_WINDOWS):
+    for k in range(count):
         p = jnp.asarray(probs[chains[:, k]])
         state = update(state, p, style.prior, on, on, style.forgetting)
     called = np.asarray(bayes_filter.belief(state)).argmax(-1) == Style.NORMAL

@@ -1,6 +1,7 @@
 """Flax NNX LSTM classifiers for intents (3 classes) and driving styles (4 classes).
 
-`LSTMClassifier` maps a batch of 1 s windows `f32[B, 4, F]` to logits `f32[B, C]`:
+`LSTMClassifier` maps a batch of windows `f32[B, W, F]` (the paper's W = 4 steps, 1 s;
+`ModelConfig.window_steps`) to logits `f32[B, C]`:
 fixed input normalisation (mean/std fitted on the training set, stored in the model so
 that a checkpoint is self-contained), `num_layers` stacked `nnx.RNN(OptimizedLSTMCell)`,
 the last hidden state, one ReLU layer and a linear read-out.
@@ -9,7 +10,7 @@ With `deltas=True` the model also feeds the LSTM the step-to-step changes of its
 input window (`f[k] - f[k-1]`: for the style window the changes of dx, dy and d_center,
 i.e. lateral/longitudinal acceleration times dt^2), standardised with their own
 training-set statistics; step 0 has no previous step and gets 0 (the mean). The input is
-still the paper's window `f32[B, 4, F]`; nothing outside it is used. Why: dy is metres
+still the window `f32[B, W, F]`; nothing outside it is used. Why: dy is metres
 per step with a spread of several m/s across drivers, so after standardisation the
 changes of speed that distinguish an erratic driver are about a tenth of a unit and the
 LSTM barely learns to difference them (docs/inference.md, measured).
@@ -39,6 +40,8 @@ class ModelConfig:
       num_layers: stacked LSTM layers (>= 1).
       head: width of the ReLU layer after the LSTM (0 = none).
       deltas: also feed the standardised step-to-step changes of the window (2F inputs).
+      window_steps: W, feature steps of 0.25 s per input window (the paper's 4 = 1 s;
+        set from `dataset.window_steps` by training).
     """
 
     num_features: int
@@ -47,9 +50,10 @@ class ModelConfig:
     num_layers: int = 1
     head: int = 32
     deltas: bool = False
+    window_steps: int = 4
 
     def __post_init__(self):
-        for name in ("num_features", "num_classes", "hidden", "num_layers"):
+        for name in ("num_features", "num_classes", "hidden", "num_layers", "window_steps"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"model.{name} must be >= 1; got {getattr(self, name)}")
         if self.head < 0:
@@ -106,7 +110,7 @@ class LSTMClassifier(nnx.Module):
             self.delta_std[...] = jnp.maximum(jnp.asarray(delta_std, jnp.float32), 1e-3)
 
     def fit_normalisation(self, windows) -> None:
-        """Fit every normalisation statistic on training windows `[N, 4, F]` (numpy)."""
+        """Fit every normalisation statistic on training windows `[N, W, F]` (numpy)."""
         import numpy as np
 
         windows = np.asarray(windows, np.float32)
@@ -128,13 +132,11 @@ def make_model(config: ModelConfig, seed: int) -> LSTMClassifier:
     return LSTMClassifier(config, rngs=nnx.Rngs(params=seed))
 
 
-def check_windows(windows: jax.Array, num_features: int) -> None:
-    """Raise `ValueError` unless `windows` is `[B, 4, num_features]`."""
-    from cidjax.inference.features import WINDOW_STEPS
-
+def check_windows(windows: jax.Array, num_features: int, window_steps: int = 4) -> None:
+    """Raise `ValueError` unless `windows` is `[B, window_steps, num_features]`."""
     shape = tuple(windows.shape)
-    if len(shape) != 3 or shape[1] != WINDOW_STEPS or shape[2] != num_features:
+    if len(shape) != 3 or shape[1] != window_steps or shape[2] != num_features:
         raise ValueError(
-            f"feature windows must have shape [B, {WINDOW_STEPS}, {num_features}] "
+            f"feature windows must have shape [B, {window_steps}, {num_features}] "
             f"(batch, steps of 0.25 s, features); got {shape}"
         )

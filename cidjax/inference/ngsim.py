@@ -1,4 +1,4 @@
-"""NGSIM vehicle trajectories -> the classifiers' 1 s windows with intent labels.
+"""NGSIM vehicle trajectories -> the classifiers' windows (1 s by default) with intent labels.
 
 Input: NGSIM trajectory files (US-101, I-80, Lankershim, Peachtree) as users download
 them: the data.gov CSV export (any letter case in the header: `v_length`, all lower
@@ -214,12 +214,14 @@ def load_ngsim(
     lane_width: float | None = None,
     lead_s: float = 1.0,
     units: str = "ft",
+    window_steps: int = feat.WINDOW_STEPS,
 ) -> NgsimWindows:
-    """Read an NGSIM trajectory file and return its labelled 1 s windows (see module doc).
+    """Read an NGSIM trajectory file and return its labelled windows (see module doc).
 
     `units`: the file's length unit, "ft" (NGSIM's) or "m"; a file whose lane spacing
     says otherwise is refused. `lane_width` (m) overrides the width derived from the
     lane centres. Each `Location` of a combined file is converted on its own.
+    `window_steps`: feature steps of 0.25 s per window (the paper's 4 = 1 s).
     """
     path = Path(path)
     if lane_width is not None and not lane_width > 0:
@@ -228,14 +230,21 @@ def load_ngsim(
         raise UserError(f"lead_s must be > 0 (s); got {lead_s}")
     if units not in UNITS:
         raise UserError(f"units must be one of {sorted(UNITS)}; got {units!r}")
+    if isinstance(window_steps, bool) or int(window_steps) != window_steps or window_steps < 1:
+        raise UserError(f"window_steps must be an integer >= 1; got {window_steps!r}")
     d = _read(path)
     parts = [
-        _location_windows(path, d, d["Location"] == loc, str(loc), lane_width, lead_s, units)
+        _location_windows(
+            path, d, d["Location"] == loc, str(loc), lane_width, lead_s, units, window_steps
+        )
         for loc in dict.fromkeys(d["Location"])
     ]
     parts = [p for p in parts if p is not None]
     if not parts:
-        raise UserError(f"{path}: no track has {feat.POSE_HISTORY} poses at 0.25 s (>= 1 s)")
+        raise UserError(
+            f"{path}: no track has {window_steps + 1} poses at 0.25 s "
+            f"(>= {window_steps * STEP_SECONDS:g} s)"
+        )
 
     def cat(name: str, dtype) -> np.ndarray:
         return np.concatenate([p[name] for p in parts]).astype(dtype)
@@ -264,6 +273,7 @@ def _location_windows(
     lane_width: float | None,
     lead_s: float,
     units: str,
+    window_steps: int,
 ) -> dict | None:
     """The windows of one `Location`'s rows (a dict of `NgsimWindows` fields), or None."""
     where = f"{path} (Location {location})" if location else str(path)
@@ -321,7 +331,7 @@ def _location_windows(
                 continue
             fs = frame[seg]
             grid = np.arange(fs[0], fs[-1] + 1e-9, ratio)
-            if len(grid) < feat.POSE_HISTORY:
+            if len(grid) < window_steps + 1:
                 continue
             seg_lane, removed = remove_lane_flickers(lane[seg], flicker_frames)
             flickers += removed
@@ -337,10 +347,10 @@ def _location_windows(
                 gy * scale, (x_ref - gx) * scale, left, right, d_center, lane_width
             )
             steps = np.asarray(steps)
-            n = len(grid) - feat.WINDOW_STEPS
-            idx = np.arange(n)[:, None] + np.arange(feat.WINDOW_STEPS)[None, :]
+            n = len(grid) - window_steps
+            idx = np.arange(n)[:, None] + np.arange(window_steps)[None, :]
             windows = steps[idx]
-            t_end = np.arange(n) + feat.WINDOW_STEPS  # pose index of each window's end
+            t_end = np.arange(n) + window_steps  # pose index of each window's end
             label = np.full(n, Intent.LANE_KEEP, np.int32)
             drop = np.zeros(n, bool)
             for c in np.flatnonzero(glane[1:] != glane[:-1]) + 1:  # first pose in new lane
@@ -351,7 +361,7 @@ def _location_windows(
                 )
                 before = (t_end >= c - lead) & (t_end <= c)
                 label[before & ~drop] = code
-                spans = (t_end - feat.WINDOW_STEPS < c) & (t_end > c)
+                spans = (t_end - window_steps < c) & (t_end > c)
                 after = (t_end > c) & (t_end <= c + lead)
                 drop |= spans | after
             keep = ~drop

@@ -1,7 +1,9 @@
 """The online inference step of the planner loop: features -> both LSTMs -> Bayes filter.
 
-Every 0.25 s `cidjax.planning.Agent` calls `online_step` with the last 5 poses of every
-vehicle; it returns the per-vehicle beliefs that `PlannerInputs` carries. Unbatched over
+Every 0.25 s `cidjax.planning.Agent` calls `online_step` with the last
+`Classifiers.history_poses` poses of every vehicle (5 for the paper's 1 s windows); each
+classifier reads the last W + 1 of them (its own `window_steps` W). It returns the
+per-vehicle beliefs that `PlannerInputs` carries. Unbatched over
 episodes (vmap it for a batch), batched over vehicles; `online_step_jit` is the jitted
 version (the classifiers are a pytree argument, so the weights are not baked in).
 """
@@ -24,6 +26,11 @@ class Classifiers:
 
     intent: Classifier
     style: Classifier
+
+    @property
+    def history_poses(self) -> int:
+        """Poses both classifiers need: the longer window plus one (5 for 1 s windows)."""
+        return max(self.intent.window_steps, self.style.window_steps) + 1
 
 
 def load_classifiers(intent_path: str | Path, style_path: str | Path) -> Classifiers:
@@ -61,17 +68,37 @@ def online_step(
     Args:
       classifiers: intent and style classifiers.
       filter_state: style filter state `[V, 4]`.
-      history_x: `f32[5, V]` longitudinal positions (m), oldest first, last row = now.
-      history_y: `f32[5, V]` lateral positions (m), likewise.
-      history_valid: `bool[5, V]`.
+      history_x: `f32[P, V]` longitudinal positions (m), oldest first, last row = now;
+        P >= `classifiers.history_poses` (5 for the paper's windows).
+      history_y: `f32[P, V]` lateral positions (m), likewise.
+      history_valid: `bool[P, V]`.
       road: the road context.
 
     Returns:
-      `(filter_state, intent_probs f32[V, 3], style_probs f32[V, 4])`. A vehicle without 5
-      valid poses gets the intent classifier's prior and keeps its style belief (a
-      vehicle absent now is reset to the style prior).
+      `(filter_state, intent_probs f32[V, 3], style_probs f32[V, 4])`. A vehicle without
+      a classifier's W + 1 valid poses gets the intent classifier's prior, or keeps its
+      style belief (a vehicle absent now is reset to the style prior).
     """
-    intent_w, style_w, full = features.window_features(road, history_x, history_y, history_valid)
+    if history_x.shape[0] < classifiers.history_poses:
+        raise ValueError(
+            f"history_x has {history_x.shape[0]} poses; the classifiers' windows "
+            f"({classifiers.intent.window_steps} and {classifiers.style.window_steps} steps) "
+            f"need {classifiers.history_poses}"
+        )
+
+    def window(classifier: Classifier, column: int):
+        poses = classifier.window_steps + 1
+        w = features.window_features(
+            road,
+            history_x[-poses:],
+            history_y[-poses:],
+            history_valid[-poses:],
+            classifier.window_steps,
+        )
+        return w[column], w[2]
+
+    intent_w, intent_full = window(classifiers.intent, 0)
+    style_w, full = window(classifiers.style, 1)
     intent_p = classifiers.intent.probs(intent_w)
     style_p = classifiers.style.probs(style_w)
     present = history_valid[-1]
@@ -83,7 +110,7 @@ def online_step(
         present=present,
         forgetting=classifiers.style.forgetting,
     )
-    intent_p = jnp.where(full[:, None], intent_p, classifiers.intent.prior)
+    intent_p = jnp.where(intent_full[:, None], intent_p, classifiers.intent.prior)
     return filter_state, intent_p, bayes_filter.belief(filter_state)
 
 

@@ -3,8 +3,10 @@
 `classification_table(task, ...)` evaluates the LSTM, the rule-based baseline and TSF on
 the same test windows (baselines fitted on the training split of the same dataset).
 `filter_vs_single_window(...)` compares, on every test track position with 2 s of
-history (5 consecutive windows ending at t, t-1, ..., t-4, i.e. poses t-8..t), the Bayes
-filter's style belief at t with the single 1 s window at t, both against the label at t.
+history (poses t-8..t: for the paper's 1 s windows, the 5 consecutive windows ending at
+t, t-1, ..., t-4), the Bayes filter's style belief at t with the single window at t,
+both against the label at t. A classifier of W-step windows fits 9 - W windows into the
+same 2 s (one for W = 8), so classifiers of any window are compared on equal history.
 """
 
 from __future__ import annotations
@@ -19,11 +21,18 @@ from cidjax.inference import bayes_filter, metrics
 from cidjax.inference.baselines import RuleBased, TimeSeriesForest
 from cidjax.inference.checkpoints import Classifier
 from cidjax.inference.datasets import DatasetSplits
+from cidjax.inference.features import last_steps
 from cidjax.io import atomic_path
-from cidjax.types import Intent, Style
+from cidjax.types import STEP_SECONDS, Intent, Style
 
-FILTER_WINDOWS = 5
-"""Windows aggregated over 2 s (their poses span t-8..t)."""
+FILTER_HISTORY_S = 2.0
+"""s of observed history the Bayes filter of Table I aggregates (poses t-8..t)."""
+
+
+def windows_in_history(history_s: float, window_steps: int) -> int:
+    """Consecutive windows of `window_steps` steps whose poses fit into `history_s`
+    seconds (5 windows of 4 steps in 2 s); at least 1."""
+    return max(1, int(round(history_s / STEP_SECONDS)) - window_steps + 1)
 
 
 def class_names(task: str) -> list[str]:
@@ -32,7 +41,10 @@ def class_names(task: str) -> list[str]:
 
 
 def lstm_probs(classifier: Classifier, windows: np.ndarray, chunk: int = 65536) -> np.ndarray:
-    """Classifier probabilities `f32[N, C]` (jitted, in chunks)."""
+    """Classifier probabilities `f32[N, C]` of windows `[N, W', F]` (jitted, in chunks);
+    windows longer than the classifier's W are cut to their last W steps
+    (`features.last_steps`)."""
+    windows = last_steps(windows, classifier.window_steps)
     fn = jax.jit(lambda c, w: c.probs(w))
     out = [
         np.asarray(fn(classifier, jnp.asarray(windows[i : i + chunk])))
@@ -81,10 +93,12 @@ def _chains(episode, vehicle, t_end, length: int) -> np.ndarray:
 def filter_vs_single_window(
     classifier: Classifier, data: DatasetSplits, forgetting: float | None = None
 ) -> dict:
-    """Style accuracy of the Bayes filter over 2 s vs a single 1 s window (test set)."""
+    """Style accuracy of the Bayes filter over 2 s of history vs a single window (test
+    set); `windows` in the result: how many windows the filter aggregated."""
     test = data.test
     x, y = test.task_arrays("style")
-    chains = _chains(test.episode, test.vehicle, test.t_end, FILTER_WINDOWS)
+    count = windows_in_history(FILTER_HISTORY_S, classifier.window_steps)
+    chains = _chains(test.episode, test.vehicle, test.t_end, count)
     if len(chains) == 0:
         raise ValueError("the test split has no track with 2 s of consecutive windows")
     probs = lstm_probs(classifier, x)
@@ -92,7 +106,7 @@ def filter_vs_single_window(
     update = jax.jit(bayes_filter.update_filter)
     state = bayes_filter.init_filter(classifier.prior, len(chains))
     on = jnp.ones((len(chains),), bool)
-    for k in range(FILTER_WINDOWS):
+    for k in range(count):
         state = update(state, jnp.asarray(probs[chains[:, k]]), classifier.prior, on, on, lam)
     filtered = np.asarray(bayes_filter.belief(state)).argmax(-1)
     last = chains[:, -1]
@@ -100,6 +114,7 @@ def filter_vs_single_window(
     single = probs[last].argmax(-1)
     return {
         "n": int(len(chains)),
+        "windows": count,
         "forgetting": lam,
         "single_window_accuracy": float(np.mean(single == labels)),
         "filter_accuracy": float(np.mean(filtered == labels)),

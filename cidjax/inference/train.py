@@ -43,6 +43,7 @@ def model_config(config: TrainConfig) -> ModelConfig:
         num_layers=config.model.num_layers,
         head=config.model.head,
         deltas=config.model.deltas,
+        window_steps=config.dataset.window_steps,
     )
 
 

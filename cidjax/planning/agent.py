@@ -7,12 +7,13 @@ It reads only the `cidjax.interface.Observation` (poses, speeds, sizes, the road
 answers with an `EgoCommand`. Pure, unbatched, jit- and vmap-able; the agent is a pytree
 whose leaves are the classifier weights and whose static part is the planner.
 
-Start of an episode: the classifiers need 5 poses (1 s of deltas). At the first
-observation every vehicle's history is filled as if it had driven the second before at
-its observed speed in its observed lane (constant velocity), which is what an observer
-arriving on the scene would have to assume; the style filter starts from the
-classifier's prior. A vehicle that appears later gets its own 5 poses before it is
-classified (its history is marked invalid until then).
+Start of an episode: the classifiers need W + 1 poses (5 for the paper's 1 s windows of
+W = 4 deltas; `Classifiers.history_poses`). At the first observation every vehicle's
+history is filled as if it had driven the W steps before at its observed speed in its
+observed lane (constant velocity), which is what an observer arriving on the scene
+would have to assume; the style filter starts from the classifier's prior. A vehicle
+that appears later gets its own W + 1 poses before it is classified (its history is
+marked invalid until then).
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ from cidjax.road import Road
 from cidjax.types import HISTORY_STEPS, STEP_SECONDS
 
 INFERENCE_POSES = HISTORY_STEPS + 1
-"""Poses the classifiers read: 4 deltas need 5 positions."""
+"""Poses the paper's classifiers read: 4 deltas need 5 positions (`Agent.history_poses`
+for classifiers of other windows)."""
 
 
 @flax.struct.dataclass
@@ -40,8 +42,9 @@ class AgentState:
     """What an agent remembers between decisions (unbatched; V vehicles, index 0 = ego).
 
     Attributes:
-      history_x, history_y: f32[5, V] m, the last 5 observed positions, oldest first.
-      history_valid: bool[5, V].
+      history_x, history_y: f32[P, V] m, the last P observed positions, oldest first
+        (P = `Agent.history_poses`, 5 for the paper's classifiers).
+      history_valid: bool[P, V].
       started: bool[] whether the agent has observed anything yet.
       filter: the style Bayes filter state (`f32[V, 4]` log-belief).
       planner: the planner's per-episode state.
@@ -75,11 +78,17 @@ class Agent:
     classifiers: Classifiers
     num_vehicles: int = 12
 
+    @property
+    def history_poses(self) -> int:
+        """P, the poses the agent remembers: what the classifiers' windows need (5 for
+        the paper's), at least the planner's `HISTORY_STEPS`."""
+        return max(self.classifiers.history_poses, HISTORY_STEPS)
+
     def init(self, road: Road, key: jax.Array | None = None) -> AgentState:
         """The state before the first observation of an episode on `road` (`key` unused:
         perception and the shipped planners start deterministically)."""
         del key
-        shape = (INFERENCE_POSES, self.num_vehicles)
+        shape = (self.history_poses, self.num_vehicles)
         return AgentState(
             history_x=jnp.zeros(shape, jnp.float32),
             history_y=jnp.zeros(shape, jnp.float32),
@@ -93,7 +102,8 @@ class Agent:
         """`state` with `obs` pushed into the pose history (the whole history filled at
         constant velocity on the first observation)."""
         self._check(obs)
-        back = STEP_SECONDS * jnp.arange(INFERENCE_POSES - 1, -1, -1, dtype=jnp.float32)
+        poses = state.history_x.shape[0]
+        back = STEP_SECONDS * jnp.arange(poses - 1, -1, -1, dtype=jnp.float32)
         fill_x = obs.x[None, :] - back[:, None] * obs.speed[None, :]
         fill_y = jnp.broadcast_to(obs.y, fill_x.shape)
         fill_valid = jnp.broadcast_to(obs.valid, fill_x.shape)

@@ -229,6 +229,25 @@ def test_filter_follows_window_order_not_file_order(beliefs, reference):
     np.testing.assert_allclose(shuffled, beliefs.filtered_style[perm], atol=1e-6)
 
 
+def test_two_second_windows_end_where_one_second_windows_do(tmp_path, reference, beliefs):
+    """`window_steps=8` builds 2 s windows whose last 4 steps are the 1 s windows ending at
+    the same pose (labels included); the 1 s classifiers read those 4 steps; a window too
+    short for the classifiers is refused."""
+    path = write_csv(tmp_path / "f.csv", scene(), NGSIM_COLUMNS)
+    long = load_ngsim(path, window_steps=8)
+    assert long.windows.shape[1:] == (8, 5) and 0 < len(long.intent) < len(reference.intent)
+    ends = zip(reference.vehicle_id, reference.t_end_s, strict=True)
+    index = {(v, t): i for i, (v, t) in enumerate(ends)}
+    same = np.asarray([index[key] for key in zip(long.vehicle_id, long.t_end_s, strict=True)])
+    np.testing.assert_allclose(long.windows[:, 4:], reference.windows[same], atol=1e-6)
+    np.testing.assert_array_equal(long.intent, reference.intent[same])
+    on_long = classify_windows(long, load_default_classifiers())
+    np.testing.assert_allclose(on_long.intent_probs, beliefs.intent_probs[same], atol=1e-6)
+    short = load_ngsim(path, window_steps=3)
+    with pytest.raises(UserError, match=r"the windows have 3 steps; the classifiers need 4"):
+        classify_windows(short, load_default_classifiers())
+
+
 def test_write_beliefs_files(beliefs, tmp_path):
     paths = write_beliefs(beliefs, tmp_path / "out", max_plot_vehicles=2)
     with paths["windows_csv"].open() as fh:

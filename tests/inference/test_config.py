@@ -44,6 +44,11 @@ def test_shipped_weights_match_shipped_config(task):
         ({"task": "style", "optimizer": {"schedule": "step"}}, "optimizer.schedule"),
         ({"task": "style", "model": 3}, "model must be a mapping"),
         ({"task": "style", "model": {"deltas": 1}}, "model.deltas must be true/false"),
+        ({"task": "style", "dataset": {"window_steps": 1}}, "dataset.window_steps must be"),
+        (
+            {"task": "style", "dataset": {"window_steps": 8, "episode_steps": 9}},
+            r"dataset.episode_steps must be >= 10 \(windows of 8 steps\)",
+        ),
     ],
 )
 def test_bad_config(data, match):
@@ -61,3 +66,14 @@ def test_fingerprint_ignores_epochs():
     b = from_dict(TrainConfig, {"task": "style", "epochs": 5})
     c = from_dict(TrainConfig, {"task": "style", "seed": 1})
     assert a.fingerprint() == b.fingerprint() != c.fingerprint()
+
+
+def test_window_steps_enters_the_cache_key_only_when_not_the_papers():
+    """Configs from before `dataset.window_steps` keep their cache files and fingerprints."""
+    paper = from_dict(TrainConfig, {"task": "style"})
+    same = from_dict(TrainConfig, {"task": "style", "dataset": {"window_steps": 4}})
+    longer = from_dict(TrainConfig, {"task": "style", "dataset": {"window_steps": 8}})
+    assert "window_steps" not in paper.dataset.to_key_dict()
+    assert same.dataset.key() == paper.dataset.key() and same.fingerprint() == paper.fingerprint()
+    assert longer.dataset.key() != paper.dataset.key()
+    assert longer.fingerprint() != paper.fingerprint()

@@ -81,3 +81,22 @@ def test_noise_is_reproducible():
     b = feat.add_pose_noise(jax.random.key(1), x, x, 0.1, 0.05)
     np.testing.assert_array_equal(a[0], b[0])
     assert float(jnp.std(a[0])) > 0
+
+
+def test_two_second_windows_match_the_online_window(road):
+    """`sliding_windows(..., 8)` and `window_features(..., window_steps=8)` agree, and
+    `last_steps` of a 2 s window is the 1 s window ending at the same pose."""
+    rng = np.random.default_rng(1)
+    x = np.cumsum(rng.uniform(1, 3, (14, 2)), 0)
+    y = 4.5 + np.cumsum(rng.normal(0, 0.2, (14, 2)), 0)
+    steps = jnp.moveaxis(feat.trajectory_features(road, jnp.asarray(x), jnp.asarray(y)), -2, 0)
+    wins, valid = feat.sliding_windows(steps, jnp.ones(steps.shape[:2], bool), 8)
+    assert wins.shape == (6, 2, 8, 5) and bool(valid.all())
+    online, _, _ = feat.window_features(road, jnp.asarray(x[2:11]), jnp.asarray(y[2:11]), None, 8)
+    np.testing.assert_allclose(wins[2], online, atol=1e-6)
+    short, _, _ = feat.window_features(road, jnp.asarray(x[6:11]), jnp.asarray(y[6:11]))
+    np.testing.assert_allclose(feat.last_steps(online, 4), short, atol=1e-6)
+    with pytest.raises(ValueError, match="windows of 4 steps are too short"):
+        feat.last_steps(short, 8)
+    with pytest.raises(ValueError, match=r"history_x must have shape \[9, V\]"):
+        feat.window_features(road, jnp.asarray(x[:5]), jnp.asarray(y[:5]), None, 8)

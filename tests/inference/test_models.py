@@ -85,3 +85,30 @@ def test_fingerprint_without_deltas_is_unchanged():
     assert not config.model.deltas
     with np.load(WEIGHTS_DIR / "intent.npz") as data:  # trained before the option existed
         assert config.fingerprint() == json.loads(str(data["meta"]))["fingerprint"]
+
+
+def test_a_two_second_window_model_keeps_its_window_through_export(tmp_path):
+    """`window_steps` travels in the file; a 1 s file has no such key; a classifier refuses
+    windows of another length, naming the shape it needs."""
+    import json
+
+    model = make_model(ModelConfig(3, 4, hidden=8, head=8, window_steps=8), 0)
+    path = tmp_path / "w8.npz"
+    export_classifier(path, model, task="style", prior=np.full(4, 0.25), forgetting=0.8)
+    clf = load_classifier(path)
+    assert clf.window_steps == 8
+    w = jnp.asarray(np.random.default_rng(3).normal(size=(5, 8, 3)), jnp.float32)
+    np.testing.assert_allclose(clf.probs(w), nnx.softmax(model(w), axis=-1), rtol=1e-5)
+    with pytest.raises(ValueError, match=r"must have shape \[B, 8, 3\].*got \(5, 4, 3\)"):
+        clf.probs(w[:, 4:])
+    paper = tmp_path / "w4.npz"
+    export_classifier(
+        paper,
+        make_model(ModelConfig(3, 4, hidden=8, head=8), 0),
+        task="style",
+        prior=np.full(4, 0.25),
+        forgetting=0.8,
+    )
+    with np.load(paper) as data:
+        assert "window_steps" not in json.loads(str(data["meta"]))["model"]
+    assert load_classifier(paper).window_steps == 4

@@ -13,9 +13,10 @@ from cidjax.inference.models import ModelConfig, make_model
 from cidjax.road import make_road
 
 
-def _untrained(task, classes, feats, prior):
-    graphdef, state = nnx.split(make_model(ModelConfig(feats, classes, hidden=8, head=8), 0))
-    return Classifier(graphdef, state, jnp.asarray(prior), jnp.float32(0.8), task)
+def _untrained(task, classes, feats, prior, window_steps=4):
+    config = ModelConfig(feats, classes, hidden=8, head=8, window_steps=window_steps)
+    graphdef, state = nnx.split(make_model(config, 0))
+    return Classifier(graphdef, state, jnp.asarray(prior), jnp.float32(0.8), task, window_steps)
 
 
 @pytest.fixture(scope="module")
@@ -60,8 +61,33 @@ def test_no_retrace_and_wrong_shape(setup):
     for k in range(3):
         state, _, _ = step(state, hx + k, hy)
     assert state.num_updates.tolist() == [3, 3, 3, 3]
-    with pytest.raises(ValueError, match=r"history_x must have shape \[5, V\]"):
+    with pytest.raises(ValueError, match=r"history_x has 4 poses.*need 5"):
         online.online_step(clf, state, hx[1:], hy[1:], jnp.ones((4, 4), bool), road)
+
+
+def test_each_classifier_reads_its_own_window(setup):
+    """A 2 s style window (8 steps) beside the paper's 1 s intent window: the style LSTM
+    reads all 9 poses, the intent LSTM the last 5; a vehicle missing only its oldest pose
+    gets an intent belief but no style update; a 5-pose history is refused."""
+    clf, road, _, _ = setup
+    pair = online.Classifiers(
+        intent=clf.intent, style=_untrained("style", 4, 3, [0.4, 0.2, 0.2, 0.2], 8)
+    )
+    assert pair.history_poses == 9
+    rng = np.random.default_rng(0)
+    hx = jnp.asarray(np.cumsum(rng.uniform(1, 3, (9, 4)), 0), jnp.float32)
+    hy = jnp.asarray(4.5 + np.cumsum(rng.normal(0, 0.1, (9, 4)), 0), jnp.float32)
+    valid = jnp.ones((9, 4), bool).at[0, 1].set(False)
+    state = online.init_filter_state(pair, 4)
+    state, ip, sp = online.online_step_jit(pair, state, hx, hy, valid, road)
+    intent_w, _, _ = online.features.window_features(road, hx[4:], hy[4:])
+    _, style_w, _ = online.features.window_features(road, hx, hy, window_steps=8)
+    np.testing.assert_allclose(ip, pair.intent.probs(intent_w), rtol=1e-5)
+    np.testing.assert_allclose(sp[0], pair.style.probs(style_w)[0], rtol=1e-4)
+    assert state.num_updates.tolist() == [1, 0, 1, 1]
+    np.testing.assert_allclose(sp[1], pair.style.prior, rtol=1e-5)
+    with pytest.raises(ValueError, match=r"history_x has 5 poses.*\(4 and 8 steps\) need 9"):
+        online.online_step(pair, state, hx[4:], hy[4:], valid[4:], road)
 
 
 def test_shipped_weights_load():

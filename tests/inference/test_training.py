@@ -104,3 +104,21 @@ def test_wrong_window_shape(tiny_run):
         clf.probs(jnp.zeros((2, 4, 5)))
     with pytest.raises(ValueError, match="feature windows"):
         clf.probs(jnp.zeros((2, 3, 3)))
+
+
+def test_a_longer_window_is_trained_and_recorded(tiny_config, tmp_path, tiny_cache):
+    """`dataset.window_steps: 6` builds 6-step windows ending at the labelled pose, trains
+    on them and writes a classifier that reads 6 steps."""
+    from cidjax.inference.datasets import load_dataset
+
+    config = tiny(tiny_config, epochs=1, dataset=tiny(tiny_config.dataset, window_steps=6))
+    test = load_dataset(config.dataset, tiny_cache).test
+    paper = load_dataset(tiny_config.dataset, tiny_cache).test
+    assert test.windows.shape[1:] == (6, 5) and int(test.t_end.min()) == 6
+    ends = {(e, v, t) for e, v, t in zip(paper.episode, paper.vehicle, paper.t_end, strict=True)}
+    assert all(
+        (e, v, t) in ends for e, v, t in zip(test.episode, test.vehicle, test.t_end, strict=True)
+    )
+    result = train_and_evaluate(config, tmp_path, cache_dir=tiny_cache, progress=False)
+    clf = load_classifier(tmp_path)
+    assert clf.window_steps == 6 and result["test"]["n"] == len(test.windows)
