@@ -14,7 +14,8 @@ def register(subparsers) -> None:
         "classify",
         help="intent and driving style of the vehicles of an NGSIM trajectory file",
         description=(
-            "Run the intent and style classifiers on every 1 s window of a trajectory file "
+            "Run the intent and style classifiers on every window (1 s, or the classifiers' "
+            "own length) of a trajectory file "
             "in the NGSIM schema (the data.gov CSV export in any letter case, the original "
             "headerless .txt, or the combined file with several Locations), and each "
             "vehicle's style through the Bayes filter of eq. 1 over its windows in time "
@@ -27,6 +28,9 @@ def register(subparsers) -> None:
             "cidjax classify trajectories-0750am-0805am.txt --out us101",
             "# a file converted to metres, your own weights",
             "cidjax classify tracks.csv --units m --style-weights runs/style --out mine",
+            "# the classifiers trained on the human-like world (2 s windows)",
+            "cidjax classify tracks.csv --intent-weights cidjax/inference/weights/human/intent.npz "
+            "--style-weights cidjax/inference/weights/human/style.npz --out human",
         ),
     )
     parser.add_argument("file", metavar="FILE", help="NGSIM trajectory file (.csv or .txt)")

@@ -1,8 +1,9 @@
 # Driving-style LSTM trained on the human-like world (configs/world/human.yaml, issue 23):
 # the shipped style.yaml's model, features and optimiser; normal drivers with in-lane
 # offset and wander, acceleration noise, heterogeneous IDM/MOBIL and 3-6 s lane changes,
-# and a wider desired-speed range (3-20 m/s instead of 4-14). Weights:
-# cidjax/inference/weights/human/style.npz; figures in docs/inference.md.
+# and a wider desired-speed range (3-20 m/s instead of 4-14); 2 s windows (8 steps, the
+# paper's are 1 s) and 3200 episodes. Weights: cidjax/inference/weights/human/style.npz;
+# figures in docs/inference.md.
 # `world` is taken from the current folder: run from the repository root.
 task: style
 seed: 0
@@ -24,7 +25,7 @@ dataset:
   desired_speed: [3.0, 20.0]
   intensity: [0.8, 1.2]
   row_spacing: 35.0
-  num_episodes: 800
+  num_episodes: 3200
   episode_steps: 80
   num_vehicles: 8
   style_balance: [0.25, 0.25, 0.25, 0.25]
@@ -32,5 +33,6 @@ dataset:
   split: [0.8, 0.1, 0.1]
   noise_std: [0.0, 0.0]
   window_stride: 1
+  window_steps: 8
   seed: 0
 filter_forgetting: 0.8

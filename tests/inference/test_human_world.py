@@ -57,7 +57,7 @@ def test_human_world_dataset_and_shipped_human_weights(tmp_path):
 
     spec = DatasetSpec(
         world=HUMAN, desired_speed=(3.0, 20.0), num_episodes=8, episode_steps=40,
-        num_vehicles=8, seed=77, split=(0.25, 0.25, 0.5),
+        num_vehicles=8, seed=77, split=(0.25, 0.25, 0.5), window_steps=8,
     )  # fmt: skip
     data = datasets.load_dataset(spec, tmp_path)
     ws = data.test
