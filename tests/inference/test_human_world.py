@@ -50,8 +50,9 @@ def test_bad_dataset_world_keys(data, match):
 def test_human_world_dataset_and_shipped_human_weights(tmp_path):
     """A dataset of the human world has normal drivers off their lane centre while keeping
     their lane (the default world's sit on it), and the classifiers trained on that world
-    (`weights/human/`) reach 0.85 on its unseen episodes (measured: style 0.881 of 1152
-    windows, intent 0.893 of 206; on the full in-world test split 0.866 and 0.860)."""
+    (`weights/human/`, 2 s windows) reach 0.85 on its unseen episodes (measured: style
+    0.944 of 1024 windows, intent 0.907 of 193; on the full in-world test split 0.930 and
+    0.896)."""
     from cidjax.inference.checkpoints import WEIGHTS_DIR, load_classifier
     from cidjax.inference.report import lstm_probs
 
