@@ -217,6 +217,10 @@ class CIDConfig:
     lane_change_front_decel: m/s^2; a lane change may not start when the ego would have
         to brake harder than this to match the speed of the nearest car ahead in the
         target lane within the gap to it (`model.lane_change_cuts_in`); None = no rule.
+    lane_change_rear_decel: m/s^2; a lane change may not start when the nearest car
+        behind in the target lane would have to brake harder than this to match the
+        ego's speed within the gap (`model.lane_change_squeezes_follower`, MOBIL's
+        safety criterion); None (the default) = no rule.
     obs_position_resolution (m), obs_speed_resolution (m/s): the observation key's grid.
     predictor, ego, reward, proposal: the model's sections (see their classes).
     """
@@ -229,6 +233,7 @@ class CIDConfig:
     lane_change_margin: float = 0.0
     lane_change_rear_gap: float | None = None
     lane_change_front_decel: float | None = None
+    lane_change_rear_decel: float | None = None
     obs_position_resolution: float = 2.0
     obs_speed_resolution: float = 1.0
     predictor: PredictorConfig = PredictorConfig()
@@ -290,10 +295,9 @@ class CIDConfig:
         _check("CIDConfig", {"lane_change_margin": self.lane_change_margin}, "non-negative")
         if self.lane_change_rear_gap is not None:
             _check("CIDConfig", {"lane_change_rear_gap": self.lane_change_rear_gap}, "non-negative")
-        if self.lane_change_front_decel is not None:
-            _check(
-                "CIDConfig", {"lane_change_front_decel": self.lane_change_front_decel}, "positive"
-            )
+        for name in ("lane_change_front_decel", "lane_change_rear_decel"):
+            if getattr(self, name) is not None:
+                _check("CIDConfig", {name: getattr(self, name)}, "positive")
         _check(
             "CIDConfig",
             {
@@ -322,6 +326,7 @@ FLAT_SETTINGS: dict[str, tuple[str | None, str]] = {
     "lane_change_margin": (None, "lane_change_margin"),
     "lane_change_rear_gap": (None, "lane_change_rear_gap"),
     "lane_change_front_decel": (None, "lane_change_front_decel"),
+    "lane_change_rear_decel": (None, "lane_change_rear_decel"),
     "obs_position_resolution": (None, "obs_position_resolution"),
     "obs_speed_resolution": (None, "obs_speed_resolution"),
     # predictor

@@ -193,8 +193,9 @@ def legal_actions(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.
     LANE_KEEP is always legal; a lane change is legal when the neighbouring lane exists at
     the ego's position and still exists where the manoeuvre would end (x + v * T_lc), and
     (with `config.lane_change_rear_gap`) no car there blocks it (`lane_change_blocked`),
-    and (with `config.lane_change_front_decel`) it does not cut in behind a much slower
-    car (`lane_change_cuts_in`).
+    (with `config.lane_change_front_decel`) it does not cut in behind a much slower car
+    (`lane_change_cuts_in`), and (with `config.lane_change_rear_decel`) it does not cut
+    in front of a much faster one (`lane_change_squeezes_follower`).
     """
     road = params.road
     lane = road_lib.lane_index(road, state.y[0])
@@ -205,6 +206,10 @@ def legal_actions(config: CIDConfig, params: CIDParams, state: CIDState) -> jax.
         ok = ok & ~lane_change_blocked(params, state, target, config.lane_change_rear_gap)
     if config.lane_change_front_decel is not None:
         ok = ok & ~lane_change_cuts_in(params, state, target, config.lane_change_front_decel)
+    if config.lane_change_rear_decel is not None:
+        ok = ok & ~lane_change_squeezes_follower(
+            params, state, target, config.lane_change_rear_decel
+        )
     return ok.at[Action.LANE_KEEP].set(True)
 
 
@@ -229,6 +234,30 @@ def lane_change_cuts_in(
     closing = jnp.maximum(state.speed[0] - lead.speed, 0.0)
     needed = closing**2 / (2.0 * jnp.maximum(lead.gap, 1e-3))
     return (lead.index >= 0) & ((lead.gap <= 0.0) | (needed > max_decel))
+
+
+def lane_change_squeezes_follower(
+    params: CIDParams, state: CIDState, target: jax.Array, max_decel: float
+) -> jax.Array:
+    """bool[...] for lanes `target` (int32[...]): the nearest valid car behind the ego in
+    that lane (by its observed y) would have to brake harder than `max_decel` m/s^2 to
+    match the ego's speed within the gap from its front bumper to the ego's rear:
+    (v_follower - v_ego)^2 / (2 gap). A car beside (gap <= 0) counts as needing infinite
+    braking. MOBIL's safety criterion on the new follower (b_safe), kinematically.
+
+    Why: `lane_change_blocked` tests the gap alone. In the human-like world's
+    normal-dense episode 25 the ego, stopped at the end of its lane, started a change
+    with a car 2.0 m behind in the target lane closing at 7.2 m/s (13 m/s^2 needed); the
+    car stopped with its front 1.2 m past the ego's rear, and they touched.
+    """
+    lane, others = _exo_lanes(params, state)
+    candidate = others & (lane == target[..., None])
+    follower = trajectory.find_leader(  # the nearest car behind: find_leader with x mirrored
+        -state.x[0], params.length[0], -state.x, params.length, state.speed, candidate
+    )
+    closing = jnp.maximum(follower.speed - state.speed[0], 0.0)
+    needed = closing**2 / (2.0 * jnp.maximum(follower.gap, 1e-3))
+    return (follower.index >= 0) & ((follower.gap <= 0.0) | (needed > max_decel))
 
 
 def lane_change_blocked(

@@ -357,6 +357,25 @@ def test_a_lane_change_may_not_cut_in_behind_a_much_slower_car(lead_x, lead_spee
     assert model.legal_actions(CFG, params, root).tolist() == [True, False, True]
 
 
+@pytest.mark.parametrize(
+    ("rear_x", "rear_speed", "blocked"),
+    [
+        (43.5, 7.2, True),  # 2.0 m behind, closing 7.2 m/s: 13 m/s^2 (human normal-dense ep 25)
+        (25.0, 7.2, False),  # 20.5 m behind: 1.3 m/s^2
+        (43.5, 0.5, False),  # as slow as the ego
+        (48.0, 0.0, True),  # its front beside the ego's rear
+    ],
+)
+def test_a_lane_change_may_not_cut_in_front_of_a_much_faster_car(rear_x, rear_speed, blocked):
+    """Ego stopped at x = 50 m in lane 0 (0.5 m/s); one car behind in lane 1; both 4.5 m
+    long; the follower may need at most 4 m/s^2 of braking (MOBIL's safety criterion)."""
+    inputs = scene([(50.0, 1.5, 0.5), (rear_x, 4.5, rear_speed)], num_lanes=2)
+    params, root = _root(inputs)
+    gated = with_settings(CFG, {"lane_change_rear_decel": 4.0})
+    assert model.legal_actions(gated, params, root).tolist() == [True, not blocked, False]
+    assert model.legal_actions(CFG, params, root).tolist() == [True, True, False]
+
+
 @pytest.fixture(scope="module")
 def close_erratic():
     """Ego 7 m (centres) behind a longitudinally erratic car; a laterally erratic one ahead
