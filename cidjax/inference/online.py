@@ -87,6 +87,8 @@ def online_step(
         )
 
     def window(classifier: Classifier, column: int):
+        """(`window_features`' output `column`: 0 intent, 1 style; valid) on the last
+        W + 1 poses of `classifier`'s window."""
         poses = classifier.window_steps + 1
         w = features.window_features(
             road,
