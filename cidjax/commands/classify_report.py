@@ -135,8 +135,9 @@ def run(args: argparse.Namespace) -> int:
             gains.append(report.filter_vs_single_window(classifier, data, forgetting=1.0))
         for g in gains:
             print(
-                f"Bayes filter over 2 s (forgetting {g['forgetting']:g}, n={g['n']}): accuracy "
-                f"{g['filter_accuracy']:.3f} vs single 1 s window {g['single_window_accuracy']:.3f}"
+                f"Bayes filter over {g['history_s']:g} s ({g['windows']} windows, forgetting "
+                f"{g['forgetting']:g}, n={g['n']}): accuracy {g['filter_accuracy']:.3f} vs "
+                f"single {g['window_s']:g} s window {g['single_window_accuracy']:.3f}"
             )
         result["bayes_filter"] = gains
     if args.json:

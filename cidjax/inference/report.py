@@ -31,7 +31,9 @@ FILTER_HISTORY_S = 2.0
 
 def windows_in_history(history_s: float, window_steps: int) -> int:
     """Consecutive windows of `window_steps` steps whose poses fit into `history_s`
-    seconds (5 windows of 4 steps in 2 s); at least 1."""
+    seconds (5 windows of 4 steps in 2 s); at least 1, so a window longer than
+    `history_s` is one window over its own length (`filter_vs_single_window` reports
+    the history it used)."""
     return max(1, int(round(history_s / STEP_SECONDS)) - window_steps + 1)
 
 
@@ -94,7 +96,9 @@ def filter_vs_single_window(
     classifier: Classifier, data: DatasetSplits, forgetting: float | None = None
 ) -> dict:
     """Style accuracy of the Bayes filter over 2 s of history vs a single window (test
-    set); `windows` in the result: how many windows the filter aggregated."""
+    set). In the result, `windows`: how many windows the filter aggregated; `history_s`
+    and `window_s`: the seconds they and one window span (2 s and 1 s for the paper's
+    windows; a window longer than 2 s spans more)."""
     test = data.test
     x, y = test.task_arrays("style")
     count = windows_in_history(FILTER_HISTORY_S, classifier.window_steps)
@@ -115,6 +119,8 @@ def filter_vs_single_window(
     return {
         "n": int(len(chains)),
         "windows": count,
+        "history_s": (count + classifier.window_steps - 1) * STEP_SECONDS,
+        "window_s": classifier.window_steps * STEP_SECONDS,
         "forgetting": lam,
         "single_window_accuracy": float(np.mean(single == labels)),
         "filter_accuracy": float(np.mean(filtered == labels)),

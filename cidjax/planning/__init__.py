@@ -5,7 +5,7 @@ inference plus a planner) that any world drives the ego with.
 - `cidjax.planning.agent`: `Agent`, `AgentState`, `make_agent`.
 """
 
-from cidjax.planning.agent import INFERENCE_POSES, Agent, AgentState, make_agent
+from cidjax.planning.agent import Agent, AgentState, make_agent
 from cidjax.planning.planner import (
     PLANNER_CONFIG_DIR,
     PROB_TOLERANCE,
@@ -23,7 +23,6 @@ from cidjax.planning.planner import (
 )
 
 __all__ = [
-    "INFERENCE_POSES",
     "PLANNER_CONFIG_DIR",
     "PROB_TOLERANCE",
     "Agent",

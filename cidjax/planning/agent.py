@@ -32,10 +32,6 @@ from cidjax.planning.planner import Planner, PlannerInputs, PlannerState, lockst
 from cidjax.road import Road
 from cidjax.types import HISTORY_STEPS, STEP_SECONDS
 
-INFERENCE_POSES = HISTORY_STEPS + 1
-"""Poses the paper's classifiers read: 4 deltas need 5 positions (`Agent.history_poses`
-for classifiers of other windows)."""
-
 
 @flax.struct.dataclass
 class AgentState:

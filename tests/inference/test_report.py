@@ -36,8 +36,9 @@ def test_classify_report_cli(tiny_run, tiny_config_file, tiny_cache, tmp_path, c
     )
     assert rc == 0
     text = capsys.readouterr().out
-    for name in ("Rule-based", "TSF", "LSTM network", "Bayes filter over 2 s"):
+    for name in ("Rule-based", "TSF", "LSTM network", "Bayes filter over 2 s (5 windows"):
         assert name in text
+    assert "single 1 s window" in text
     result = json.loads(out_json.read_text())
     assert set(result["table"]) == {"lstm", "rule_based", "tsf"}
     for rep in result["table"].values():
@@ -86,3 +87,12 @@ def test_train_cli_runs(tiny_config_file, tiny_cache, tmp_path, capsys):
     assert main(args) == 0
     assert "style LSTM test: accuracy" in capsys.readouterr().out
     assert (tmp_path / "w" / "style.npz").is_file()
+
+
+def test_the_filter_history_holds_for_any_window():
+    """2 s of history hold 5 windows of 1 s and 1 of 2 s; a 3 s window is one window
+    over its own 3 s (reported as such by `filter_vs_single_window`)."""
+    from cidjax.inference.report import windows_in_history
+
+    assert [windows_in_history(2.0, w) for w in (4, 6, 8, 12)] == [5, 3, 1, 1]
+    assert windows_in_history(4.0, 4) == 13 and windows_in_history(4.0, 8) == 9
