@@ -21,6 +21,7 @@ leaf_conflict_steps: 8  # a leaf checks the lane change under way for 2 s (docs/
 lane_change_margin: 2.0 # a lane change must beat LANE_KEEP's lower bound by this (no weaving)
 lane_change_rear_gap: 2.0  # m: no lane change with a car beside or this close behind in the target lane
 lane_change_front_decel: 4.0  # m/s^2: no lane change that needs harder braking behind the target lane's car ahead
+lane_change_rear_decel: 4.0   # m/s^2: no lane change that makes the target lane's car behind brake harder (MOBIL)
 
 # observation key for DESPOT branching
 obs_position_resolution: 2.0   # m
