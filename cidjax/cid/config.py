@@ -220,7 +220,7 @@ class CIDConfig:
     lane_change_rear_decel: m/s^2; a lane change may not start when the nearest car
         behind in the target lane would have to brake harder than this to match the
         ego's speed within the gap (`model.lane_change_squeezes_follower`, MOBIL's
-        safety criterion); None (the default) = no rule.
+        safety criterion); None = no rule (configs/planners/cid.yaml sets 4.0).
     obs_position_resolution (m), obs_speed_resolution (m/s): the observation key's grid.
     predictor, ego, reward, proposal: the model's sections (see their classes).
     """
