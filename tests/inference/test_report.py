@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cidjax.cli import main
-from cidjax.inference.report import _chains
+from cidjax.inference.report import _chains, windows_in_history
 
 
 def test_classify_report_cli(tiny_run, tiny_config_file, tiny_cache, tmp_path, capsys):
@@ -90,9 +90,7 @@ def test_train_cli_runs(tiny_config_file, tiny_cache, tmp_path, capsys):
 
 
 def test_the_filter_history_holds_for_any_window():
-    """2 s of history hold 5 windows of 1 s and 1 of 2 s; a 3 s window is one window
-    over its own 3 s (reported as such by `filter_vs_single_window`)."""
-    from cidjax.inference.report import windows_in_history
-
+    """2 s of history hold 5 windows of 1 s, 3 of 1.5 s and 1 of 2 s; a 3 s window,
+    longer than the history, still counts as one."""
     assert [windows_in_history(2.0, w) for w in (4, 6, 8, 12)] == [5, 3, 1, 1]
     assert windows_in_history(4.0, 4) == 13 and windows_in_history(4.0, 8) == 9
