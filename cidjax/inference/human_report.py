@@ -4,7 +4,8 @@
 classifiers trained on `configs/world/human.yaml` (`weights/human/`) and the shipped ones
 (`weights/`, trained on the default world) on the same test sets:
 
-- **in-world**: the test split of `configs/inference/{style,intent}-human.yaml`'s dataset;
+- **in-world**: the test split of each task's dataset
+  (`configs/inference/{style,intent}-human.yaml`);
 - **shifted** (`SHIFTED`): every range outside the training one at once: the world
   `configs/world/human-shifted.yaml` (twice the normal drivers' wander and offset), denser
   traffic (rows 22 m apart instead of 35, 12 exo drivers instead of 8), and either slow
@@ -17,8 +18,9 @@ The rule-based and TSF baselines are fitted once per task on the in-world traini
 and scored on every test set (they are the same for both LSTMs). Per LSTM and test set:
 Table I (accuracy, weighted precision / recall / F1), for style the Bayes filter over 2 s
 (`report.filter_vs_single_window`), and the targets on the NORMAL drivers
-(`normal_targets`): the share of normal vehicles whose style belief after the filter over
-their last 4 s is "normal", and the share of their lane-keeping windows called keep.
+(`normal_style_target`, `keep_target`): the share of normal vehicles whose style belief
+after the filter over their last 4 s is "normal", and the share of their lane-keeping
+windows called keep. Each task uses its own config's dataset (they may differ in size).
 """
 
 from __future__ import annotations
@@ -128,17 +130,11 @@ def settling_keep(ws: WindowSet) -> np.ndarray:
     return out
 
 
-def normal_targets(style: Classifier, intent: Classifier, ws: WindowSet) -> dict:
-    """The issue's two targets on the NORMAL drivers of `ws`.
-
-    - `normal_vehicles_normal_after_4s`: per normal vehicle with at least 4 s of
-      consecutive windows, its last 4 s (13 windows of 1 s) through the Bayes filter (the
-      classifier's prior and forgetting); the share whose belief then is "normal".
-      `normal_chains_normal_after_4s`: the same over every 4 s run of windows.
-    - `keep_windows_called_keep`: the share of the normal drivers' lane-keeping windows
-      (without the `settling_keep` ones) the intent LSTM calls keep; `..._all_drivers`
-      over every driver's.
-    """
+def normal_style_target(style: Classifier, ws: WindowSet) -> dict:
+    """The share of the NORMAL vehicles of `ws` whose style belief is "normal" after the
+    Bayes filter (the classifier's prior and forgetting) over their last 4 s of windows
+    (`normal_vehicles_normal_after_4s`, per vehicle with at least 4 s of consecutive
+    windows); `normal_chains_normal_after_4s`: the same over every 4 s run of windows."""
     x_style = ws.windows[..., list(feat.STYLE_FROM_INTENT)]
     probs = report.lstm_probs(style, x_style)
     count = report.windows_in_history(NORMAL_HISTORY_S, style.window_steps)
@@ -158,20 +154,41 @@ def normal_targets(style: Classifier, intent: Classifier, ws: WindowSet) -> dict
         if tr not in latest or t > ws.t_end[last][latest[tr]]:
             latest[tr] = i
     per_vehicle = called[list(latest.values())]
-
-    pred = report.lstm_probs(intent, ws.windows).argmax(-1)
-    keep = (ws.intent == Intent.LANE_KEEP) & ~settling_keep(ws)
-    normal = ws.style == Style.NORMAL
     return {
         "normal_vehicles": len(per_vehicle),
         "normal_vehicles_normal_after_4s": float(per_vehicle.mean()),
         "normal_chains": len(chains),
         "normal_chains_normal_after_4s": float(called.mean()),
+    }
+
+
+def keep_target(intent: Classifier, ws: WindowSet) -> dict:
+    """The share of the NORMAL drivers' lane-keeping windows of `ws` (without the
+    `settling_keep` ones) the intent LSTM calls keep (`keep_windows_called_keep`);
+    `..._all_drivers` over every driver's."""
+    pred = report.lstm_probs(intent, ws.windows).argmax(-1)
+    keep = (ws.intent == Intent.LANE_KEEP) & ~settling_keep(ws)
+    normal = ws.style == Style.NORMAL
+    return {
         "normal_keep_windows": int((keep & normal).sum()),
         "keep_windows_called_keep": float(np.mean(pred[keep & normal] == Intent.LANE_KEEP)),
         "keep_windows_all_drivers": int(keep.sum()),
         "keep_windows_called_keep_all_drivers": float(np.mean(pred[keep] == Intent.LANE_KEEP)),
     }
+
+
+def test_sets(spec: DatasetSpec, data: DatasetSplits, cache_dir, one_shift: bool) -> dict:
+    """`{name: WindowSet}`: the test split of `data` (the dataset of `spec`) as
+    "in-world", the `SHIFTED` sets apart and pooled, and, with `one_shift`, `ONE_SHIFT`."""
+    shifted = {
+        w: all_windows(datasets.load_dataset(shifted_spec(spec, w), cache_dir)) for w in SHIFTED
+    }
+    tests = {"in-world": data.test, **shifted}
+    tests["shifted"] = pooled_datasets(list(shifted.values()))
+    if one_shift:
+        for w in ONE_SHIFT:
+            tests[w] = all_windows(datasets.load_dataset(shifted_spec(spec, w), cache_dir))
+    return tests
 
 
 def evaluate(
@@ -183,40 +200,39 @@ def evaluate(
     progress=print,
     one_shift: bool = True,
 ) -> dict:
-    """All figures (see the module docstring) as a nested dict."""
-    cfg = {
-        t: load_config(CONFIG_DIR / "inference" / f"{t}-human.yaml") for t in ("style", "intent")
-    }
-    spec = cfg["style"].dataset
-    if cfg["intent"].dataset != spec:
-        raise ValueError("style-human.yaml and intent-human.yaml must share one dataset")
+    """All figures (see the module docstring) as a nested dict.
+
+    Each task is trained and scored on its own config's dataset: the in-world test set of
+    a task is the test split of its dataset, and the shifted sets are derived from its
+    spec (`shifted_spec` sets `num_episodes` and `seed`, so two specs that differ only in
+    their size give the same shifted sets). The style target on the normal drivers is
+    taken on the style test sets, the keep target on the intent ones."""
+    tasks = ("style", "intent")
+    cfg = {t: load_config(CONFIG_DIR / "inference" / f"{t}-human.yaml") for t in tasks}
+    spec = {t: cfg[t].dataset for t in tasks}
     t0 = time.perf_counter()
-    human = datasets.load_dataset(spec, cache_dir)
-    shifted = {
-        w: all_windows(datasets.load_dataset(shifted_spec(spec, w), cache_dir)) for w in SHIFTED
-    }
-    tests = {"in-world": human.test, **shifted}
-    tests["shifted"] = pooled_datasets(list(shifted.values()))
-    if one_shift:
-        for w in ONE_SHIFT:
-            tests[w] = all_windows(datasets.load_dataset(shifted_spec(spec, w), cache_dir))
+    data = {t: datasets.load_dataset(spec[t], cache_dir) for t in tasks}
+    tests = {t: test_sets(spec[t], data[t], cache_dir, one_shift) for t in tasks}
     progress(f"datasets ready ({time.perf_counter() - t0:.0f} s)")
     lstms = {
-        "human": {t: load_classifier(HUMAN_WEIGHTS_DIR / f"{t}.npz") for t in ("style", "intent")},
-        "shipped": {t: load_classifier(WEIGHTS_DIR / f"{t}.npz") for t in ("style", "intent")},
+        "human": {t: load_classifier(HUMAN_WEIGHTS_DIR / f"{t}.npz") for t in tasks},
+        "shipped": {t: load_classifier(WEIGHTS_DIR / f"{t}.npz") for t in tasks},
     }
     out = {
-        "training_spec": dataclasses.asdict(spec),
+        "training_specs": {t: dataclasses.asdict(spec[t]) for t in tasks},
         "test_specs": {
-            w: dataclasses.asdict(shifted_spec(spec, w))
-            for w in [*SHIFTED, *(ONE_SHIFT if one_shift else ())]
+            t: {
+                w: dataclasses.asdict(shifted_spec(spec[t], w))
+                for w in [*SHIFTED, *(ONE_SHIFT if one_shift else ())]
+            }
+            for t in tasks
         },
         "tables": {},
         "bayes_filter_2s": {},
         "targets": {},
     }
-    for task in ("style", "intent"):
-        x_train, y_train = human.train.task_arrays(task)
+    for task in tasks:
+        x_train, y_train = data[task].train.task_arrays(task)
         baselines = {"rule_based": RuleBased(task).fit(x_train, y_train)}
         if tsf:
             t1 = time.perf_counter()
@@ -224,7 +240,7 @@ def evaluate(
             baselines["tsf"] = model.fit(x_train, y_train)
             progress(f"{task}: TSF fitted ({time.perf_counter() - t1:.0f} s)")
         n_cls = len(report.class_names(task))
-        for test_name, ws in tests.items():
+        for test_name, ws in tests[task].items():
             x, y = ws.task_arrays(task)
             rows = {}
             for name, b in baselines.items():
@@ -234,11 +250,16 @@ def evaluate(
                 rows[f"lstm_{who}"] = metrics.classification_report(y, pred, n_cls)
             out["tables"][f"{task}/{test_name}"] = rows
             progress(f"{task} / {test_name} (n = {len(y)}):\n{format_rows(rows)}")
-    for test_name, ws in tests.items():
+    for test_name in tests["style"]:
+        ws_style, ws_intent = tests["style"][test_name], tests["intent"][test_name]
         for who, clf in lstms.items():
-            g = report.filter_vs_single_window(clf["style"], _as_test(human.train, ws))
+            splits = _as_test(data["style"].train, ws_style)
+            g = report.filter_vs_single_window(clf["style"], splits)
             out["bayes_filter_2s"][f"{who}/{test_name}"] = g
-            t = normal_targets(clf["style"], clf["intent"], ws)
+            t = {
+                **normal_style_target(clf["style"], ws_style),
+                **keep_target(clf["intent"], ws_intent),
+            }
             out["targets"][f"{who}/{test_name}"] = t
             progress(
                 f"{who} / {test_name}: filter 2 s {g['filter_accuracy']:.3f} (single "
