@@ -1,8 +1,9 @@
 # Intent LSTM trained on the human-like world (configs/world/human.yaml, issue 23): the
 # shipped intent.yaml's model, features and optimiser; normal drivers with in-lane offset
 # and wander, 3-6 s lane changes with hesitation, and a wider desired-speed range (3-20
-# m/s instead of 4-14); 2 s windows (8 steps, the paper's are 1 s), 3200 episodes and the
-# in-model window deltas. Weights: cidjax/inference/weights/human/intent.npz; figures in
+# m/s instead of 4-14); 2 s windows (8 steps, the paper's are 1 s), 6400 episodes (twice
+# style-human.yaml's 3200, which reach style's in-world targets; intent needed the data)
+# and the in-model window deltas. Weights: cidjax/inference/weights/human/intent.npz; figures in
 # docs/inference.md. `world` is taken from the current folder: run from the repository root.
 task: intent
 seed: 0
@@ -24,7 +25,7 @@ dataset:
   desired_speed: [3.0, 20.0]
   intensity: [0.8, 1.2]
   row_spacing: 35.0
-  num_episodes: 3200
+  num_episodes: 6400
   episode_steps: 80
   num_vehicles: 8
   style_balance: [0.25, 0.25, 0.25, 0.25]

@@ -51,8 +51,8 @@ def test_human_world_dataset_and_shipped_human_weights(tmp_path):
     """A dataset of the human world has normal drivers off their lane centre while keeping
     their lane (the default world's sit on it), and the classifiers trained on that world
     (`weights/human/`, 2 s windows) reach 0.85 on its unseen episodes (measured: style
-    0.944 of 1024 windows, intent 0.907 of 193; on the full in-world test split 0.930 and
-    0.896)."""
+    0.944 of 1024 windows, intent 0.912 of 193; on their full in-world test splits 0.930
+    and 0.904)."""
     from cidjax.inference.checkpoints import WEIGHTS_DIR, load_classifier
     from cidjax.inference.report import lstm_probs
 
