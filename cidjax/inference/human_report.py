@@ -27,7 +27,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -177,17 +179,21 @@ def keep_target(intent: Classifier, ws: WindowSet) -> dict:
     }
 
 
-def test_sets(spec: DatasetSpec, data: DatasetSplits, cache_dir, one_shift: bool) -> dict:
+def test_sets(
+    spec: DatasetSpec,
+    data: DatasetSplits,
+    test_only: Callable[[DatasetSpec], WindowSet],
+    one_shift: bool,
+) -> dict:
     """`{name: WindowSet}`: the test split of `data` (the dataset of `spec`) as
-    "in-world", the `SHIFTED` sets apart and pooled, and, with `one_shift`, `ONE_SHIFT`."""
-    shifted = {
-        w: all_windows(datasets.load_dataset(shifted_spec(spec, w), cache_dir)) for w in SHIFTED
-    }
+    "in-world", the `SHIFTED` sets apart and pooled, and, with `one_shift`, `ONE_SHIFT`;
+    `test_only(spec)` gives every window of a test-only dataset."""
+    shifted = {w: test_only(shifted_spec(spec, w)) for w in SHIFTED}
     tests = {"in-world": data.test, **shifted}
     tests["shifted"] = pooled_datasets(list(shifted.values()))
     if one_shift:
         for w in ONE_SHIFT:
-            tests[w] = all_windows(datasets.load_dataset(shifted_spec(spec, w), cache_dir))
+            tests[w] = test_only(shifted_spec(spec, w))
     return tests
 
 
@@ -212,7 +218,12 @@ def evaluate(
     spec = {t: cfg[t].dataset for t in tasks}
     t0 = time.perf_counter()
     data = {t: datasets.load_dataset(spec[t], cache_dir) for t in tasks}
-    tests = {t: test_sets(spec[t], data[t], cache_dir, one_shift) for t in tasks}
+
+    @functools.cache
+    def test_only(s: DatasetSpec) -> WindowSet:  # the tasks' shifted sets are loaded once
+        return all_windows(datasets.load_dataset(s, cache_dir))
+
+    tests = {t: test_sets(spec[t], data[t], test_only, one_shift) for t in tasks}
     progress(f"datasets ready ({time.perf_counter() - t0:.0f} s)")
     lstms = {
         "human": {t: load_classifier(HUMAN_WEIGHTS_DIR / f"{t}.npz") for t in tasks},
